@@ -129,6 +129,18 @@ def print_summary(s: dict[str, Any]) -> None:
             else:
                 cells.append(f"{c['error_mm']:+7.3f} {_f(c['improvement_pct'], '6.1f'):>6} %  ")
         print(f"{r['thickness_mm']:>6g}  {r['none']['error_mm']:+7.3f}  " + "  ".join(cells))
+    worse = [
+        f"{r['thickness_mm']:g} mm {n}"
+        for r in rows
+        for n in STRATEGIES[1:]
+        if (r.get(n, {}).get("improvement_pct") or 0.0) < 0.0
+    ]
+    if worse:
+        print(
+            f"Worse than no compensation: {', '.join(worse)}.  The thesis's model recipe keeps each "
+            "column's largest deflection (§4.4.1), about 3x the face mean a scan measures, and can "
+            "over-compensate (§5.3); see docs/twin.md, 'Known gap'."
+        )
     print()
     print("Programmed radial depth (mm) [tilt deg]:")
     for r in rows:

@@ -291,6 +291,16 @@ class PartModel:
         left = np.where(cut, edge - np.interp(rows, self.grid_z_base_mm, delta), -np.inf)
         np.maximum(self.face_y_mm[lo : hi + 1], left[None, :], out=self.face_y_mm[lo : hi + 1])
 
+    def mean_depth_mm(self, z_from_mm: float, inset_mm: float = 2.0) -> float:
+        """Mean depth cut below the datum over the face above ``z_from_mm`` (the cut), ``inset_mm``
+        in from its edges: what a mean plane of a scan measures, without the scanner's noise."""
+        xs, zs = self.cols_x_mm, self.rows_z_mm
+        x0, x1 = self.spec.plate_x_mm
+        cols = (xs >= x0 + inset_mm) & (xs <= x1 - inset_mm)
+        rows = (zs >= z_from_mm + inset_mm) & (zs <= self.spec.top_z_mm - inset_mm)
+        with self.lock:
+            return float(self.face_y_mm[cols][:, rows].mean() - self.spec.face_y_mm)
+
     def timing_us(self) -> dict[str, float]:
         ns = np.array(self.step_ns, float) if self.step_ns else np.array([np.nan])
         return {
@@ -299,3 +309,29 @@ class PartModel:
             "max": float(np.max(ns)) / 1e3,
             "n": len(self.step_ns),
         }
+
+
+def straight_pass(
+    part: PartModel,
+    y_axis_mm: float,
+    *,
+    tip_z_mm: float,
+    feed_mm_min: float,
+    x_mm: tuple[float, float] = (1480.0, 1570.0),
+    tilt_deg: float = 0.0,
+    step_cycles: int = 1,
+    dt_s: float = 0.004,
+) -> None:
+    """One pass along +X at a given feed with no robot in the loop (tests, docs/twin_recipe.py).
+
+    ``tilt_deg`` leans the spindle toward +Y (into the wall: more depth higher up).  With
+    ``step_cycles`` > 1 the tool moves that many cycles' feed per step: the wall's physics is the
+    same (it is quasi-static), the pass is faster to compute.
+    """
+    v_mm_s = feed_mm_min / 60.0
+    th = np.radians(tilt_deg)
+    axis_up = np.array([0.0, np.sin(th), np.cos(th)])
+    for x in np.arange(x_mm[0], x_mm[1], v_mm_s * dt_s * step_cycles):
+        part._v_mm_s = v_mm_s  # the feed is given; the velocity filter is for real robot cycles
+        part._last_tip = None
+        part.step(np.array([x, y_axis_mm, tip_z_mm]), axis_up, dt_s)

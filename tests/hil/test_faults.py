@@ -457,7 +457,10 @@ def test_sigkill_mid_cut_recording_intact_robot_stops_daemon_restarted(
         f"({before['replies']} 0.1 s before): {lost} cycles not on disk; robot {robot}"
     )
     # At most the recorder's flush interval (0.1 s = 25 cycles) plus a writer-thread wake-up.
-    assert 0 <= lost <= 75
+    # The recording may also hold answers the robot judged late (a VM stall): it counts those as
+    # misses and reads them a cycle later as wrong-IPOC, so they are not in its "replies".
+    late_answers = at_kill["wrong_ipoc"] + 1  # + one the kill may have left unread
+    assert -late_answers <= lost <= 75
     assert robot["rsi_timeouts"] == 1 and robot["sessions"] - robot["rsi_on_failures"] == 2
 
 

@@ -16,7 +16,7 @@ from rtctl.compensation.compliance import ComplianceGrid
 from rtctl.compensation.fem import MeshSpec, PlateGeometry, SolveTimes, thesis_heights_mm
 from rtctl.compensation.measure import analyse_cut
 from rtctl.sim.cut import add_cut_arguments, attach_cut_physics, tool_z_axis
-from rtctl.sim.part import ForceTable, PartModel, PartSpec
+from rtctl.sim.part import ForceTable, PartModel, PartSpec, straight_pass
 from rtctl.sim.scan import scan_points, write_cloud
 
 FORCES: ForceTable | None = None
@@ -40,13 +40,7 @@ def part(thickness_mm: float = 4.0, **kw: object) -> PartModel:
 
 
 def run_pass(p: PartModel, y_axis_mm: float, feed_mm_min: float = 82.0, tilt_deg: float = 0.0) -> None:
-    dt = 0.004
-    v = feed_mm_min / 60.0
-    axis = np.array([0.0, np.sin(np.radians(tilt_deg)), np.cos(np.radians(tilt_deg))])
-    for x in np.arange(1480.0, 1570.0, v * dt * 10):  # 10x coarser steps: same physics, faster test
-        p._v_mm_s = v  # the velocity filter is for real cycles; here the feed is given
-        p._last_tip = None
-        p.step(np.array([x, y_axis_mm, 810.0]), axis, dt)
+    straight_pass(p, y_axis_mm, tip_z_mm=810.0, feed_mm_min=feed_mm_min, tilt_deg=tilt_deg, step_cycles=10)
 
 
 def planed_and_cut(p: PartModel, offset_mm: float = 0.0, tilt_deg: float = 0.0) -> tuple[float, float]:
