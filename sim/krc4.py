@@ -1,7 +1,9 @@
 """KRC4 emulator: the robot side of RSI, as the real controller behaves.
 
 - The robot is the clock: a ``<Rob>`` datagram every cycle on an *absolute* schedule
-  (t0 + k·cycle), whether or not the last one was answered.
+  (t0 + k·cycle), whether or not the last one was answered.  A real KRC4 never falls behind it;
+  this process can (a stalled VM), and when it wakes more than half a cycle late the schedule is
+  moved on (``own_overruns``) so that its stall is never counted as the daemon's miss.
 - IPOC is a millisecond stamp: +4 per 4 ms cycle (+12 at ``IPO``).
 - A cycle whose reply does not arrive before the next packet is due, or carries the wrong IPOC,
   is a miss: counted in ``<Delay D=…>``; after ``timeout_cycles`` consecutive misses RSI shuts
@@ -74,6 +76,10 @@ class Krc4Stats:
     rsi_off: bool = False  # the robot program switched RSI off and ended
     unanswered_before_connect: int = 0
     capped_cycles: int = 0  # cycles where POSCORR capped the correction
+    # Cycles this emulator itself sent more than half a cycle late (its process was stalled): the
+    # schedule is moved on instead, so the daemon always gets a whole cycle to answer.
+    own_overruns: int = 0
+    max_own_lateness_ms: float = 0.0
     latencies_us: list[float] = field(default_factory=list)
 
     def summary(self) -> dict[str, object]:
@@ -93,6 +99,8 @@ class Krc4Stats:
             "rsi_off": self.rsi_off,
             "unanswered_before_connect": self.unanswered_before_connect,
             "capped_cycles": self.capped_cycles,
+            "own_overruns": self.own_overruns,
+            "max_own_lateness_ms": round(self.max_own_lateness_ms, 1),
             "latency_us": {**pct, "max": float(np.max(lat)), "n": len(self.latencies_us)},
         }
 
@@ -247,6 +255,14 @@ class Krc4Emulator:
                 self.late_next -= 1
                 deadline += self.late_extra_ms / 1000.0
             _sleep_until(deadline)
+            behind_s = time.perf_counter() - deadline
+            if behind_s > 0.5 * dt:
+                # Our own process woke up late (a stalled VM): a real KRC4 never does.  Sending now
+                # and judging the reply by the old schedule would count our stall as the daemon's
+                # misses (after Timeout of them, a robot stop); the schedule moves on instead.
+                st.own_overruns += 1
+                st.max_own_lateness_ms = max(st.max_own_lateness_ms, behind_s * 1000.0)
+                t0 += behind_s
             pkt = self._packet(ipoc)
             t_send_ns = time.time_ns()
             if self.drop_next > 0:

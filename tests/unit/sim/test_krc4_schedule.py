@@ -1,0 +1,57 @@
+"""The KRC4 emulator's own stalls are not counted against the daemon (a real KRC4 never stalls)."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+from rtctl.bench.echo import reply_for
+from rtctl.sim.krc4 import Krc4Config, Krc4Emulator
+from rtctl.sim.world import World
+
+
+def test_a_stall_of_the_emulator_is_not_a_daemon_miss_and_stops_no_robot() -> None:
+    sensor = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sensor.bind(("127.0.0.1", 0))
+    sensor.settimeout(0.05)
+    done = threading.Event()
+
+    def answer() -> None:  # a sensor that answers every packet at once
+        while not done.is_set():
+            try:
+                data, addr = sensor.recvfrom(4096)
+            except TimeoutError:
+                continue
+            reply = reply_for(data)
+            if reply is not None:
+                sensor.sendto(reply, addr)
+
+    cfg = Krc4Config(daemon_port=sensor.getsockname()[1], max_seconds=10.0, rsi_retry_s=-1.0)
+    robot = Krc4Emulator(cfg, World())
+    cycles = 0
+
+    def on_cycle(dt_s: float) -> None:
+        nonlocal cycles
+        cycles += 1
+        if cycles == 100:
+            time.sleep(0.6)  # the emulator's process stalls longer than the robot's Timeout
+
+    robot.on_cycle = on_cycle
+    peer = threading.Thread(target=answer, daemon=True)
+    peer.start()
+    robot.start()
+    try:
+        deadline = time.monotonic() + 8.0
+        while cycles < 300 and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        robot.stop()
+        done.set()
+        peer.join(2.0)
+        sensor.close()
+    st = robot.stats
+    assert cycles >= 300, "the robot stopped cycling"
+    assert st.rsi_timeouts == 0 and not st.rsi_stopped
+    assert st.own_overruns >= 1 and st.max_own_lateness_ms > 500.0
+    assert st.misses <= 2, st.summary()  # the stall is ours; at most a wake-up at its edges
