@@ -13,7 +13,7 @@ Physics of one cycle (:meth:`PartModel.step`), all precomputed tables, no FE in 
   the linear mechanistic model without runout); the deflection is the influence matrix of the FE
   compliance grid (interpolated along the feed) times those forces.  ``delta = G F(n - delta)`` is
   solved by Newton's method warm-started from the last cycle: the cut advances ~6 µm per cycle, so
-  two or three steps hold it at equilibrium.
+  one step usually holds it at equilibrium, and at most three are taken.
 * Where the tool axis passes a column of the height map, the face there becomes
   ``max(old, edge - delta)``: what the cutter removed from the *deflected* wall, seen after the wall
   springs back (the map is in the unloaded part's frame).  Thin walls come out thick at the top.
@@ -38,6 +38,11 @@ from rtctl.compensation.forces import simulate
 from rtctl.compensation.tooling import CutConditions, EndMill
 
 FloatArray = NDArray[np.float64]
+
+# Equilibrium solve per cycle: Newton steps until the residual is below the tolerance, at most this
+# many (each is one 12x12 solve, ~10 µs).
+NEWTON_TOL_MM = 1e-6
+NEWTON_STEPS_MAX = 3
 
 
 @dataclass(frozen=True)
@@ -252,17 +257,21 @@ class PartModel:
         c_tooth = self._v_mm_s / (s.spindle_rpm * s.time_scale / 60.0 * s.tool.flutes)
         g = self._influence(xc - x0)
         w = share * self.tributary_mm * above_tip
-        # One Newton step per cycle, warm-started from the last cycle's deflection: the cut moves
-        # ~6 µm a cycle, so the start is already close and the step converges quadratically; the
+        # Newton's method warm-started from the last cycle's deflection: the cut moves ~6 µm a
+        # cycle, so the start is already close and one step (quadratic convergence) is the rule.
+        # A sudden change (a hold stops the feed, the entry) may take a second or third; the
         # residual left is tracked (``max_residual_mm``) so a test can hold it to account.
         depth = np.maximum(nominal - delta, 0.0)
         f, dfy = self.forces.per_mm(depth, c_tooth)
         r = delta - g @ (w * f[1])
-        if float(np.abs(r).max()) > 1e-7:
+        for _ in range(NEWTON_STEPS_MAX):
+            if float(np.abs(r).max()) <= NEWTON_TOL_MM:
+                break
             delta = np.maximum(delta - np.linalg.solve(self._eye + g * (w * dfy), r), 0.0)
             depth = np.maximum(nominal - delta, 0.0)
-            f, _ = self.forces.per_mm(depth, c_tooth)
-        self.residual_mm = float(np.abs(delta - g @ (w * f[1])).max())
+            f, dfy = self.forces.per_mm(depth, c_tooth)
+            r = delta - g @ (w * f[1])
+        self.residual_mm = float(np.abs(r).max())
         if self._settled_cycles > 25:  # the first cycles of contact converge from zero
             self.max_residual_mm = max(self.max_residual_mm, self.residual_mm)
         self._settled_cycles += 1

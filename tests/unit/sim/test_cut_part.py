@@ -69,6 +69,16 @@ def test_equilibrium_holds_in_the_cut() -> None:
     assert p.max_deflection_mm > 0.1  # the thin wall gives way
 
 
+def test_equilibrium_holds_while_a_held_tool_backs_off_the_wall() -> None:
+    # A held cut is backed off in -Y from where it stopped (rtctl.experiment): the depth falls by
+    # 48 µm a cycle, far from the warm start; one Newton step left ~30 µm there.
+    p = part(3.0)
+    straight_pass(p, -11.7, tip_z_mm=810.0, feed_mm_min=82.0 * 12, x_mm=(1480.0, 1525.0))
+    for k in range(200):
+        p.step(np.array([1525.0, -11.7 - 0.048 * k, 810.0]), np.array([0.0, 0.0, 1.0]), 0.004)
+    assert p.max_residual_mm < 1e-4
+
+
 def test_error_grows_as_the_wall_thins_and_springs_back_tilted() -> None:
     errs = {t: planed_and_cut(part(t)) for t in (6.0, 4.0, 3.0)}
     assert errs[6.0][0] < errs[4.0][0] < errs[3.0][0]
