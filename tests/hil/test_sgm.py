@@ -73,7 +73,9 @@ def test_without_feedback_the_tool_carries_the_injected_robot_error(rtctl_cell, 
 
 def test_losing_the_tracker_mid_path_holds_the_robot_still(rtctl_cell, rtctl_daemon) -> None:  # type: ignore[no-untyped-def]
     cell = rtctl_cell()
-    daemon = rtctl_daemon(cell, "--path", str(EXAMPLE), "--feed-scale", "5")
+    # The tracker is lost for 2 s, far past any staleness limit: the machine's (shared_machine_config,
+    # 100 ms) keeps a VM stall after the resume from holding the cut a second time (seen in CI).
+    daemon = rtctl_daemon(cell, "--path", str(EXAMPLE), "--feed-scale", "5", config=shared_machine_config())
     daemon.wait_state("running", "cut", timeout_s=60)
     time.sleep(0.5)
     assert cell.tracker("dropout 2.0").startswith("ok")
