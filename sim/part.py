@@ -41,7 +41,7 @@ FloatArray = NDArray[np.float64]
 
 # Equilibrium solve per cycle: Newton steps until the residual is below the tolerance, at most this
 # many (each is one 12x12 solve, ~10 µs).
-NEWTON_TOL_MM = 1e-6
+NEWTON_TOL_MM = 1e-7  # a step is taken above this, as when one step was the rule
 NEWTON_STEPS_MAX = 3
 
 
@@ -259,8 +259,8 @@ class PartModel:
         w = share * self.tributary_mm * above_tip
         # Newton's method warm-started from the last cycle's deflection: the cut moves ~6 µm a
         # cycle, so the start is already close and one step (quadratic convergence) is the rule.
-        # A sudden change (a hold stops the feed, the entry) may take a second or third; the
-        # residual left is tracked (``max_residual_mm``) so a test can hold it to account.
+        # A fast change of depth (a held tool backed off the wall in -Y) may take a second or
+        # third; the residual left is tracked (``max_residual_mm``) so a test can hold it to account.
         depth = np.maximum(nominal - delta, 0.0)
         f, dfy = self.forces.per_mm(depth, c_tooth)
         r = delta - g @ (w * f[1])
