@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from rtctl.drivers.tracker import Tracker, TrackerSample
 from rtctl.drivers.tracker_checks import LogLimiter, sample_or_reason
 from rtctl.errors import ConfigError, ProtocolError, TrackerError
+from rtctl.tasks import cancel_and_wait
 
 log = logging.getLogger(__name__)
 
@@ -213,8 +214,7 @@ class AT960Tracker(Tracker):
         self._task = tg.create_task(self._supervise(), name=f"at960-link:{self.where}")
 
     async def _close(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
+        await cancel_and_wait(self._task)
         try:
             await self._stack.aclose()
         finally:

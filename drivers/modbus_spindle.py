@@ -24,6 +24,7 @@ from pymodbus.exceptions import ModbusException
 
 from rtctl.drivers.spindle import Spindle, SpindleState
 from rtctl.errors import ConfigError, SpindleError
+from rtctl.tasks import cancel_and_wait
 
 log = logging.getLogger(__name__)
 
@@ -161,8 +162,7 @@ class ModbusSpindle(Spindle):
         self._task = tg.create_task(self._run(), name=f"spindle-poll-{self.config.host}:{self.config.port}")
 
     async def _close(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
+        await cancel_and_wait(self._task)
         await self._stack.aclose()
         self._task = None
 

@@ -37,6 +37,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help=f"same as --feed-scale {QUICK_FEED_SCALE:g}")
     p.add_argument("--no-open-loop", action="store_true", help="skip the open-loop air pass")
     p.add_argument(
+        "--calibrate-on",
+        type=float,
+        metavar="MM",
+        help="fit the cell's compliance from the uncompensated cut of a plate this thick (its own "
+        "plate, cut first, when it is not one of the run's); default: the run's first plate",
+    )
+    p.add_argument(
         "--out", type=Path, default=Path("rtctl-demo"), help="plots, scans and JSON (default ./rtctl-demo)"
     )
     p.add_argument("--json", action="store_true", help="print the results as JSON (progress still on stderr)")
@@ -58,9 +65,20 @@ def run_demo(args: argparse.Namespace) -> int:
     )
     # Per plate: planing, one cut per strategy, the open-loop air pass (rtctl/progress.py); and the
     # calibration plate's planing and uncompensated cut when it is not one of them.
-    calibration_mm = ExperimentConfig.calibration_thickness_mm
+    calibration_mm: float | None = args.calibrate_on
+    if calibration_mm is not None and calibration_mm <= 0:
+        raise SystemExit(f"rtctl demo: --calibrate-on must be a thickness in mm > 0 (got {calibration_mm:g})")
     passes = len(thick) * (1 + len(STRATEGIES) + (0 if args.no_open_loop else 1))
-    passes += 0 if calibration_mm in thick else 2
+    passes += 0 if calibration_mm is None or calibration_mm in thick else 2
+    _progress(
+        "  the predictive plans learn the cell from one uncompensated cut: "
+        + (
+            f"the {thick[0]:g} mm plate's"
+            if calibration_mm is None or calibration_mm == thick[0]
+            else f"the {calibration_mm:g} mm plate's"
+            + ("" if calibration_mm in thick else " (a calibration plate, cut first)")
+        )
+    )
     with ExperimentProgress(passes) as shown, temp_workdir("rtctl-demo-") as tmp:
         cfg = ExperimentConfig(
             thicknesses_mm=thick,
@@ -69,6 +87,7 @@ def run_demo(args: argparse.Namespace) -> int:
             progress=shown.message,
             on_status=shown.status,
             open_loop_pass=not args.no_open_loop,
+            calibration_thickness_mm=calibration_mm,
             cache_dir=out / "cache",
             scan_dir=(out / "scans").resolve(),
         )

@@ -16,9 +16,11 @@ of the thesis's tables 4.7/4.8 is :func:`table`.  ``rtctl demo`` (rtctl/demo.py)
 from __future__ import annotations
 
 import logging
+import multiprocessing
 import time
-from collections.abc import Callable
-from contextlib import ExitStack
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, TypeVar
@@ -82,9 +84,10 @@ class ExperimentConfig:
     # Every daemon status polled during a pass, with the pass's label (rtctl/progress.py shows it).
     on_status: Callable[[str, dict[str, Any]], None] = field(default=lambda _l, _s: None)
     seed: int = 0
-    # The predictive plans' cell compliance: fitted from the uncompensated cut at this thickness
-    # (the first thing run_experiment does), or given (``cell``).
-    calibration_thickness_mm: float = 6.0
+    # The predictive plans' cell compliance: fitted from one uncompensated cut, of the run's first
+    # plate (None) or of a plate of this thickness (cut first, on its own plate when it is not in
+    # the run), or given (``cell``).
+    calibration_thickness_mm: float | None = None
     cell: CellCompliance | None = None
 
 
@@ -243,12 +246,12 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
     """The whole experiment for one starting thickness (see the module docstring).
 
     Without ``cfg.cell`` the cell's compliance is fitted from this plate's uncompensated cut (only
-    at ``cfg.calibration_thickness_mm``); ``calibration_only`` stops there (planing, that cut, the
-    fit): the calibration cut a single-thickness demo makes on a 6 mm plate first.
+    at ``cfg.calibration_thickness_mm`` when one is set); ``calibration_only`` stops there (planing,
+    that cut, the fit): the calibration cut on a plate that is not one of the run's.
     """
     t_start = time.monotonic()
     say = cfg.progress
-    if cfg.cell is None and t != cfg.calibration_thickness_mm:
+    if cfg.cell is None and cfg.calibration_thickness_mm not in (None, t):
         raise RtctlError(
             f"{t:g} mm: no cell compliance to predict with; calibrate on the "
             f"{cfg.calibration_thickness_mm:g} mm cut first (run_experiment does)"
@@ -259,11 +262,9 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
     inputs = PlanInputs(
         thickness_mm=t, material=cfg.material, cut=CutConditions(radial_depth_mm=cfg.desired_doc_mm)
     )
-    plan, grid = thesis_plan(inputs, cfg.cache_dir or cfg.workdir / "cache")
-    from rtctl.sim.twin_grid import cached_twin_grid
-
-    # The twin's own wall (a minute at first) is built here: the cell has 30 s to come up.
-    cached_twin_grid(t, cfg.material, cfg.cache_dir or cfg.workdir / "cache")
+    cache = cfg.cache_dir or cfg.workdir / "cache"
+    with _twin_wall_built(t, cfg.material, cache):
+        plan, grid = thesis_plan(inputs, cache)
     say(
         f"[{t:g} mm]   rigid {_mm(plan.doc_rigid_mm)}, compliant {_mm(plan.doc_compliant_mm)}, "
         f"angle {plan.angle_comp_deg:.3f} deg ({plan.plan_s:.1f} s{', cached' if not plan.plan_s else ''})"
@@ -491,6 +492,21 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
     )
 
 
+@contextmanager
+def _twin_wall_built(t: float, material: str, cache: Path) -> Iterator[None]:
+    """Build the twin's own wall (17 s at first, cached after) in a worker process while the
+    planner plans: the cell loads it from the cache, as it has only 30 s to come up."""
+    from rtctl.sim.twin_grid import ensure_twin_grid, grid_file
+
+    if grid_file(t, material, cache).exists():
+        yield
+        return
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        built = pool.submit(ensure_twin_grid, t, material, cache)
+        yield
+        built.result()
+
+
 P = TypeVar("P", CellProcess, DaemonProcess)
 
 
@@ -541,10 +557,11 @@ def _mm(v: float | None) -> str:
 
 def run_experiment(cfg: ExperimentConfig) -> list[ThicknessResult]:
     """Every thickness of ``cfg``; the predictive plans are calibrated on *one* cut: the
-    uncompensated cut at ``calibration_thickness_mm`` when that thickness is run (first), else a
-    calibration run on such a plate before the others (planing, the cut, the fit)."""
+    uncompensated cut of the first plate, or at ``calibration_thickness_mm`` when that thickness is
+    run (first), else a calibration run on such a plate before the others (planing, the cut, the
+    fit)."""
     thick = list(cfg.thicknesses_mm)
-    cal = cfg.calibration_thickness_mm
+    cal = cfg.calibration_thickness_mm if cfg.calibration_thickness_mm is not None else thick[0]
     results: list[ThicknessResult] = []
     cell = cfg.cell
     if cell is None:
@@ -558,7 +575,7 @@ def run_experiment(cfg: ExperimentConfig) -> list[ThicknessResult]:
             cfg.progress(f"[{cal:g} mm] calibration: {first.wall_s:.0f} s")
         cell = load_cell(Path(first.cell["file"]))
     for t in thick:
-        results.append(run_thickness(t, replace(cfg, cell=cell)))
+        results.append(run_thickness(t, replace(cfg, cell=cell, calibration_thickness_mm=cal)))
     order = {t: i for i, t in enumerate(cfg.thicknesses_mm)}
     return sorted(results, key=lambda r: order[r.thickness_mm])
 

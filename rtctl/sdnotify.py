@@ -22,6 +22,8 @@ from collections.abc import Mapping
 from types import TracebackType
 from typing import Self
 
+from rtctl.tasks import cancel_and_wait
+
 
 class Notifier:
     """Sends state strings to systemd; ``enabled`` is False when there is no NOTIFY_SOCKET."""
@@ -116,8 +118,7 @@ class Watchdog:
     async def __aexit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
-        if self._task is not None:
-            self._task.cancel()
+        await cancel_and_wait(self._task)
         await self._stack.aclose()
 
     async def _run(self, period_s: float) -> None:

@@ -36,6 +36,7 @@ import aiomqtt
 
 from rtctl.errors import ConfigError
 from rtctl.mqtt_auth import ALLOWED_COMMANDS, CommandRejected, CommandVerifier, read_secret
+from rtctl.tasks import cancel_and_wait
 
 log = logging.getLogger(__name__)
 
@@ -166,8 +167,7 @@ class Telemetry:
     async def __aexit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
-        if self._task is not None:
-            self._task.cancel()
+        await cancel_and_wait(self._task)
         await self._stack.aclose()
 
     def _client(self) -> aiomqtt.Client:

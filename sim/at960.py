@@ -23,6 +23,7 @@ from types import TracebackType
 from typing import Self
 
 from rtctl.sim.tracker_model import PoseSource, TrackerModel, TrackerNoiseConfig
+from rtctl.tasks import cancel_and_wait
 
 log = logging.getLogger(__name__)
 
@@ -140,8 +141,7 @@ class AT960Server:
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         try:
-            if self._task is not None:
-                self._task.cancel()
+            await cancel_and_wait(self._task)
             await self._stack.aclose()
         finally:
             self.disconnect_clients(count=False)

@@ -109,3 +109,12 @@ def cached_twin_grid(
     grid = build_twin_grid(thickness_mm, material=material)
     save_grid(grid, f)
     return grid
+
+
+def ensure_twin_grid(thickness_mm: float, material: str = "6061-T6", cache_dir: Path | None = None) -> Path:
+    """Build and cache the twin's wall unless cached; its file (for a worker process: no array
+    crosses back)."""
+    f = grid_file(thickness_mm, material, cache_dir)
+    if not f.exists():
+        save_grid(build_twin_grid(thickness_mm, material=material), f)
+    return f

@@ -30,6 +30,7 @@ pytestmark = [pytest.mark.hil, pytest.mark.timeout(1500)]
 FEED_SCALE = 12.0
 STEP_MM = 0.1
 THICKNESSES_MM = (6.0, 5.0, 4.0, 3.0)
+CALIBRATION_MM = 6.0  # the one uncompensated cut the cell is fitted from, for every plate
 THESIS_TABLE_3_1_MM = {6.0: 0.15, 5.0: 0.17, 4.0: 0.22, 3.0: 0.27}  # measured, non-compensated
 MAX_HOLDS_PER_PLATE = 3  # tracker-stale holds redone; more says the loop, not the machine, is slow
 
@@ -45,12 +46,13 @@ def twin(tmp_path_factory: pytest.TempPathFactory) -> dict[float, ThicknessResul
         workdir=work,
         cache_dir=Path(os.environ.get("RTCTL_CACHE") or default_cache_dir()) / "twin",
         progress=log.append,
+        calibration_thickness_mm=CALIBRATION_MM,
     )
     try:
         for t in THICKNESSES_MM:
             one = replace(cfg, thicknesses_mm=(t,), open_loop_pass=t == 4.0)
-            if t != cfg.calibration_thickness_mm:
-                one = replace(one, cell=load_cell(Path(out[cfg.calibration_thickness_mm].cell["file"])))
+            if t != CALIBRATION_MM:
+                one = replace(one, cell=load_cell(Path(out[CALIBRATION_MM].cell["file"])))
             out[t] = run_thickness(t, one)
     finally:
         print("\n".join(log))
