@@ -17,7 +17,15 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rtctl.experiment import METHOD, STRATEGIES, ExperimentConfig, ThicknessResult, run_experiment, table
+from rtctl.experiment import (
+    METHOD,
+    QUICK_STRATEGIES,
+    STRATEGIES,
+    ExperimentConfig,
+    ThicknessResult,
+    run_experiment,
+    table,
+)
 from rtctl.progress import ExperimentProgress
 from rtctl.testing.procs import temp_workdir
 
@@ -35,6 +43,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "the programmed feed; reported)",
     )
     p.add_argument("--quick", action="store_true", help=f"same as --feed-scale {QUICK_FEED_SCALE:g}")
+    p.add_argument(
+        "--all-plans",
+        action="store_true",
+        help="cut every plan (adds compliant + angle and predictive static; default with --all)",
+    )
     p.add_argument("--no-open-loop", action="store_true", help="skip the open-loop air pass")
     p.add_argument(
         "--calibrate-on",
@@ -63,12 +76,14 @@ def run_demo(args: argparse.Namespace) -> int:
         f"rtctl demo: {', '.join(f'{t:g}' for t in thick)} mm, RSI 4 ms, feed x{k:g}"
         + ("  (QUICK RUN: tool moved faster than programmed)" if k != 1 else "")
     )
+    plans = STRATEGIES if args.all or args.all_plans else QUICK_STRATEGIES
+    _progress(f"  plans: {', '.join(plans)}" + ("" if plans == STRATEGIES else " (every plan: --all-plans)"))
     # Per plate: planing, one cut per strategy, the open-loop air pass (rtctl/progress.py); and the
     # calibration plate's planing and uncompensated cut when it is not one of them.
     calibration_mm: float | None = args.calibrate_on
     if calibration_mm is not None and calibration_mm <= 0:
         raise SystemExit(f"rtctl demo: --calibrate-on must be a thickness in mm > 0 (got {calibration_mm:g})")
-    passes = len(thick) * (1 + len(STRATEGIES) + (0 if args.no_open_loop else 1))
+    passes = len(thick) * (1 + len(plans) + (0 if args.no_open_loop else 1))
     passes += 0 if calibration_mm is None or calibration_mm in thick else 2
     _progress(
         "  the predictive plans learn the cell from one uncompensated cut: "
@@ -88,6 +103,7 @@ def run_demo(args: argparse.Namespace) -> int:
             on_status=shown.status,
             open_loop_pass=not args.no_open_loop,
             calibration_thickness_mm=calibration_mm,
+            strategies=plans,
             cache_dir=out / "cache",
             scan_dir=(out / "scans").resolve(),
         )

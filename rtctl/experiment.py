@@ -53,6 +53,10 @@ STRATEGIES = (
     "predictive",
     "predictive spatial + angle",
 )
+# The README's first command (rtctl demo --quick, one plate, under 3 minutes): the reference, the
+# thesis's tables 4.7/4.8 (data-driven, rigid, compliant) and the product's best plan.  The rest
+# (compliant + angle, thesis figs. 4.19/4.20; predictive static) with --all-plans or --all.
+QUICK_STRATEGIES = ("none", "data-driven", "rigid", "compliant", "predictive spatial + angle")
 # Which rows are the thesis's method and which go past it (thesis §5.3: the face a scan measures,
 # the cell's compliance learnt from one cut).
 METHOD = {
@@ -89,6 +93,15 @@ class ExperimentConfig:
     # the run), or given (``cell``).
     calibration_thickness_mm: float | None = None
     cell: CellCompliance | None = None
+    strategies: tuple[str, ...] = STRATEGIES  # the plans cut on each plate ("none" always)
+
+    def __post_init__(self) -> None:
+        unknown = [s for s in self.strategies if s not in STRATEGIES]
+        if unknown:
+            known = ", ".join(STRATEGIES)
+            raise RtctlError(f"unknown plan(s) {', '.join(map(repr, unknown))}; known: {known}")
+        if "none" not in self.strategies:
+            self.strategies = ("none", *self.strategies)  # the reference every plan is judged against
 
 
 @dataclass
@@ -406,18 +419,22 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
         else:
             cell_info = {"fitted_here": False, **compliance.as_dict()}
         eps = error_fraction(cfg.desired_doc_mm, none.actual_doc_mm)
-        if not calibration_only:
+        want = set(cfg.strategies) if not calibration_only else set()
+        if "data-driven" in want:
             try:
                 cut("data-driven", geometric_series_doc_mm(cfg.desired_doc_mm, eps), note=f"eps {eps:.3f}")
             except RtctlError as exc:
                 cut("data-driven", None, note=str(exc))
-            notes = "; ".join(plan.notes) or "eps >= 1"
+        notes = "; ".join(plan.notes) or "eps >= 1"
+        if "rigid" in want:
             cut("rigid", plan.doc_rigid_mm, note=f"eps {plan.eps_rigid:.3f}" if plan.doc_rigid_mm else notes)
+        if "compliant" in want:
             cut(
                 "compliant",
                 plan.doc_compliant_mm,
                 note=f"eps {plan.eps_compliant:.3f}" if plan.doc_compliant_mm else notes,
             )
+        if "compliant + angle" in want:
             cut(
                 "compliant + angle",
                 plan.doc_compliant_mm,
@@ -425,7 +442,7 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                 note=f"tilt {plan.angle_comp_deg:.3f} deg" if plan.doc_compliant_mm else notes,
             )
         predictor = PlatePredictor(inputs, grid, compliance, planed_pts, nominal)
-        for strategy in PREDICTIVE if not calibration_only else ():
+        for strategy in (s for s in PREDICTIVE if s in want):
             try:
                 pp, ppath = predictor.plan(strategy)
             except RtctlError as exc:  # NotCompensable / Convergence: said, not cut

@@ -1,13 +1,14 @@
 """HIL: the thesis's experiment on the digital twin (cell with a part + daemon, as processes).
 
-One run of rtctl.experiment for 6, 5, 4 and 3 mm (module fixture), as ``rtctl demo --all`` runs it:
+One run of rtctl.experiment for 6, 5 and 3 mm (module fixture), as ``rtctl demo --all`` runs it:
 the 6 mm plate first, whose uncompensated cut calibrates the cell for the predictive plans of every
-thickness; then the issue's claims are checked on its figures.  Quick settings: the tool moves 12x
-faster than programmed (the twin's spindle alike, so forces are those of the programmed feed); the
-RSI loop still runs at 4 ms.  Faster (16x, 24x with the step limit raised) the feedback's lead over
-the servo lag and a stale-sample hold reach the daemon's ±3 mm path-deviation fault on a busy
-machine.  The planner's plans and FE grids and the twin's own part model are cached
-($RTCTL_CACHE or ~/.cache/rtctl), so only a first run pays for them.
+thickness (the 4 mm plate is the README's demo, tests/hil/test_demo_script.py); then the issue's
+claims are checked on its figures.  Quick settings: the tool moves 12x faster than programmed (the
+twin's spindle alike, so forces are those of the programmed feed); the RSI loop still runs at 4 ms.
+Faster (16x, 24x with the step limit raised) the feedback's lead over the servo lag and a
+stale-sample hold reach the daemon's ±3 mm path-deviation fault on a busy machine.  The planner's
+plans and FE grids and the twin's own part model are cached ($RTCTL_CACHE or ~/.cache/rtctl), so
+only a first run pays for them.
 
 The twin's part model is its own (sim/), not the planner's: these are tests of the planner against
 a cell it can only learn from scans.
@@ -29,7 +30,7 @@ pytestmark = [pytest.mark.hil, pytest.mark.timeout(1500)]
 
 FEED_SCALE = 12.0
 STEP_MM = 0.1
-THICKNESSES_MM = (6.0, 5.0, 4.0, 3.0)
+THICKNESSES_MM = (6.0, 5.0, 3.0)  # and 4 mm: the README's demo (tests/hil/test_demo_script.py)
 CALIBRATION_MM = 6.0  # the one uncompensated cut the cell is fitted from, for every plate
 THESIS_TABLE_3_1_MM = {6.0: 0.15, 5.0: 0.17, 4.0: 0.22, 3.0: 0.27}  # measured, non-compensated
 MAX_HOLDS_PER_PLATE = 3  # tracker-stale holds redone; more says the loop, not the machine, is slow
@@ -50,7 +51,7 @@ def twin(tmp_path_factory: pytest.TempPathFactory) -> dict[float, ThicknessResul
     )
     try:
         for t in THICKNESSES_MM:
-            one = replace(cfg, thicknesses_mm=(t,), open_loop_pass=t == 4.0)
+            one = replace(cfg, thicknesses_mm=(t,), open_loop_pass=False)  # the demo test has it
             if t != CALIBRATION_MM:
                 one = replace(one, cell=load_cell(Path(out[CALIBRATION_MM].cell["file"])))
             out[t] = run_thickness(t, one)
@@ -64,16 +65,13 @@ def improvement(r: ThicknessResult, name: str) -> float | None:
 
 
 def test_tracker_feedback_holds_the_tool_to_the_path(twin: dict[float, ThicknessResult]) -> None:
-    r = twin[4.0]
-    assert r.open_loop_tracking_mm is not None
-    # Without feedback the error is the robot's own (~1 mm of kinematic error) ...
-    assert 0.5 < r.open_loop_tracking_mm["rms"] < 2.0
-    # ... with it, every cut follows the path to 0.1 mm RMS despite that and the cutting force.
-    for c in r.cuts:
-        if c.tracking_rms_mm is not None:
-            assert c.tracking_rms_mm <= 0.1, (c.strategy, c.tracking_rms_mm)
-    for rr in twin.values():
-        assert rr.robot["rsi_stopped"] is False
+    # Every cut follows the path to 0.1 mm RMS despite the robot's ~1 mm of kinematic error (the
+    # open-loop air pass that shows it is the demo's, tests/hil/test_demo_script.py) and the force.
+    for r in twin.values():
+        for c in r.cuts:
+            if c.tracking_rms_mm is not None:
+                assert c.tracking_rms_mm <= 0.1, (r.thickness_mm, c.strategy, c.tracking_rms_mm)
+        assert r.robot["rsi_stopped"] is False
 
 
 def test_uncompensated_error_grows_and_matches_the_thesis_where_not_fitted(
@@ -83,7 +81,7 @@ def test_uncompensated_error_grows_and_matches_the_thesis_where_not_fitted(
     assert all(v is not None and v > 0.05 for v in e.values()), e  # left thick, above scan noise
     assert [e[t] for t in THICKNESSES_MM] == sorted(e[t] for t in THICKNESSES_MM), e  # type: ignore[type-var]
     # The twin's fixture was fitted to the 6 mm error only: 5, 4 and 3 mm are its predictions.
-    for t in (5.0, 4.0, 3.0):
+    for t in (5.0, 3.0):
         got, want = e[t], THESIS_TABLE_3_1_MM[t]
         assert got is not None and abs(got - want) <= 0.25 * want, (t, got, want)
 
@@ -108,13 +106,13 @@ def test_predictive_plan_calibrated_on_one_cut_removes_80_percent_as_predicted(
 
 def test_the_model_predicts_every_cut_it_did_not_plan(twin: dict[float, ThicknessResult]) -> None:
     # The calibrated model's prediction of the uncompensated cut on plates it never saw.
-    for t in (5.0, 4.0, 3.0):
+    for t in (5.0, 3.0):
         c = twin[t].cut("none")
         assert c.predicted_error_mm is not None and c.error_mm is not None
         assert abs(c.predicted_error_mm - c.error_mm) <= 0.03, (t, c.predicted_error_mm, c.error_mm)
 
 
-@pytest.mark.parametrize("t", [4.0, 3.0])
+@pytest.mark.parametrize("t", [3.0])
 def test_spatial_angle_plan_halves_the_face_tilt(twin: dict[float, ThicknessResult], t: float) -> None:
     static, spatial = twin[t].cut("predictive"), twin[t].cut("predictive spatial + angle")
     assert static.angle_deg is not None and spatial.angle_deg is not None
