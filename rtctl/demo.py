@@ -1,8 +1,9 @@
 """``rtctl demo``: the thesis's experiment on the virtual cell (rtctl/experiment.py does the work).
 
 For each starting thickness (default 4 mm, ``--all`` for 6, 5, 4, 3): planing pass, non-compensated
-cut, scan, data-driven plan from that scan, compensated cut, and the rigid, compliant and
-compliant-with-angle model plans, each cut and scanned.  Prints the table of the thesis's tables
+cut, scan, data-driven plan from that scan, compensated cut, the thesis recipe's rigid and compliant
+plans and the predictive spatial + angle plan (``--all-plans``, default with ``--all``: also
+compliant + angle and predictive static), each cut and scanned.  Prints the table of the thesis's tables
 4.7/4.8 from this run, and what an engineer checks on the loop: cycles, late replies and reply
 latency as the robot measured them, and the tracking error with and without tracker feedback.
 Plots (surface error maps, tracking error over the cut) and the JSON go to ``--out``.

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Set up .venv and run the thesis's experiment on the simulated cell (rtctl demo).
-# Default: the quick run (tool moved 12x faster than programmed; the output says so), about
-# 5 minutes with the 6 mm calibration cut the predictive plans learn the cell from.  --faithful
-# runs at the thesis's programmed feed instead (see README for its duration).  Other arguments go to `rtctl demo` (e.g. --all, --json, --feed-scale K).
+# Default: the quick run on the 4 mm plate (tool moved 12x faster than programmed; the output says
+# so), under 3 minutes.  --faithful runs at the thesis's programmed feed instead (see README for its
+# duration).  Other arguments go to `rtctl demo` (e.g. --all, --all-plans, --json, --feed-scale K).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh

@@ -9,7 +9,8 @@ if [ "${1:-}" = "--fast" ]; then
   [ -x .venv/bin/python ] || bash scripts/setup.sh
   # Fewer property examples and a 5 s coverage-guided box (CI runs 150 examples and 15 s).
   export HYPOTHESIS_PROFILE="${HYPOTHESIS_PROFILE:-fast}" RTCTL_FUZZ_SECONDS="${RTCTL_FUZZ_SECONDS:-5}"
-  exec .venv/bin/python -m pytest -q tests/unit tests/fuzz rtctl drivers sim "$@"
+  # The unit tests marked slow (over ~5 s each: FE convergence, whole CLI plans) run in the full suite.
+  exec .venv/bin/python -m pytest -q -m "not slow" tests/unit tests/fuzz rtctl drivers sim "$@"
 fi
 need=()
 command -v mosquitto >/dev/null 2>&1 || need+=(mosquitto)

@@ -97,6 +97,7 @@ def test_scans_too_noisy_to_tell_the_terms_apart_are_refused_unless_one_is_fixed
     assert fixed.notes and "fixed" in fixed.notes[0]
 
 
+@pytest.mark.slow
 def test_cli_calibrates_then_plans_with_the_cell_file(
     plate: Plate, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -48,6 +48,7 @@ def test_measure_from_the_example_clouds(capsys: pytest.CaptureFixture[str]) -> 
     assert "actual radial depth 0.77" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_model_with_angle_and_spatial_writes_paths_report_and_plots(tmp_path: Path) -> None:
     out, rep, plots = tmp_path / "m.path", tmp_path / "m.json", tmp_path / "plots"
     assert (
@@ -111,6 +112,7 @@ def test_model_with_angle_and_spatial_writes_paths_report_and_plots(tmp_path: Pa
     assert np.all(s.point_offsets_mm_deg[on_plate, 5] < 0)
 
 
+@pytest.mark.slow
 def test_sweep_writes_the_depth_per_thickness_plot(tmp_path: Path) -> None:
     plots = tmp_path / "p"
     assert (

@@ -32,6 +32,7 @@ def cut_load_response_mm(mesh: TetMesh, thickness_mm: float, x_mm: float) -> tup
     return float(d[-1]), float(np.sum(share * d))
 
 
+@pytest.mark.slow
 def test_refining_the_twin_mesh_1_5x_changes_top_and_mean_deflection_by_under_2_percent() -> None:
     base = cut_load_response_mm(TetMesh(), 4.0, 25.0)
     fine = cut_load_response_mm(TetMesh().refined(1.5), 4.0, 25.0)
@@ -81,6 +82,7 @@ def test_the_twin_wall_imports_nothing_of_the_planner_fe_model() -> None:
         assert planner <= {"rtctl.compensation.materials", "rtctl.compensation.tooling"}, (mod, planner)
 
 
+@pytest.mark.slow
 def test_cholmod_and_superlu_give_the_same_wall(monkeypatch: pytest.MonkeyPatch) -> None:
     import sys
 

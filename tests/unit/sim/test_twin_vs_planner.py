@@ -20,6 +20,8 @@ from rtctl.examples import FEED_MM_MIN, TIP_Z_MM
 from rtctl.sim.part import PartModel, PartSpec, straight_pass
 from rtctl.sim.twin_grid import build_twin_grid
 
+pytestmark = pytest.mark.slow  # two twin walls built (~25 s): the full suite, not the edit loop
+
 MATERIAL = "6061-T6-thesis"
 # Agreement asked of the two models' face-mean loss; they differ in elements, load and read-out.
 REL_TOL = 0.10
