@@ -2,8 +2,9 @@
 
 The physics is a linear ramp: the actual speed moves toward the effective target (the
 setpoint while RUN is on and no fault is latched, else 0) at ``ramp_rpm_s``.  The model is advanced
-lazily from ``time.monotonic()`` on every request (and on :attr:`SpindleServer.speed_rpm`), so the
-sim needs no background task and its answers do not depend on a timer's jitter.
+lazily from ``time.monotonic()`` (or the clock given) on every request (and on
+:attr:`SpindleServer.speed_rpm`), so the sim needs no background task and its answers do not depend
+on a timer's jitter.
 
 Command word semantics (docs/spindle-modbus.md): RUN is level-sensitive; RESET acts on its rising
 edge and clears a latched fault.  A fault clears RUN in the command register (the drive drops the
@@ -19,6 +20,7 @@ import contextlib
 import logging
 import signal
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Self, cast
@@ -54,15 +56,21 @@ class SpindleServer:
     emulate a drive whose registers sit elsewhere.
     """
 
-    def __init__(self, config: SpindleSimConfig, registers: SpindleConfig | None = None) -> None:
+    def __init__(
+        self,
+        config: SpindleSimConfig,
+        registers: SpindleConfig | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.config = config
+        self._clock = clock  # seconds; a test steps its own to check the ramp exactly
         self.map = registers if registers is not None else SpindleConfig()
         self.map.validate()
         self.setpoint_counts = 0
         self.command_word = 0
         self.fault_code = 0
         self._speed_rpm = 0.0
-        self._t_s = time.monotonic()
+        self._t_s = clock()
         self.requests = 0
         self._server: ModbusTcpServer | None = None
         self.port = config.port
@@ -82,7 +90,7 @@ class SpindleServer:
         return self._speed_rpm
 
     def _advance(self) -> None:
-        now = time.monotonic()
+        now = self._clock()
         dt_s, self._t_s = now - self._t_s, now
         target = min(self.setpoint_rpm, self.config.max_rpm) if self.run_cmd and not self.fault_code else 0.0
         step = self.config.ramp_rpm_s * dt_s

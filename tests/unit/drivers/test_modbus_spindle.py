@@ -30,29 +30,28 @@ def fast(port: int, **kw: Any) -> SpindleConfig:
 
 
 async def test_speed_ramps_at_configured_rate_and_reports_at_speed() -> None:
+    # The drive's clock is stepped by the test, so the ramp is checked exactly, whatever the
+    # machine's speed: 10000 rpm/s for 0.1 s is 1000 rpm, poll after poll.
+    now_s = 0.0
     async with (
-        SpindleServer(SpindleSimConfig(port=0, ramp_rpm_s=10000.0)) as drive,
+        SpindleServer(SpindleSimConfig(port=0, ramp_rpm_s=10000.0), clock=lambda: now_s) as drive,
         ModbusSpindle(fast(drive.port)) as spindle,
     ):
         await wait_for(lambda: spindle.connected)
         await spindle.set_speed(6000.0)
-        samples = []
-        deadline = time.monotonic() + 2.0
-        while time.monotonic() < deadline:
+        seen = []
+        for step in range(1, 8):
+            now_s = 0.1 * step
+            want = min(1000.0 * step, 6000.0)
+            await wait_for(lambda w=want: (s := spindle.state()) is not None and s.speed_rpm == w)
             s = spindle.state()
-            assert s is not None
-            samples.append(s)
-            if s.at_speed(0.02) and spindle.drive_at_speed:
-                break
-            await asyncio.sleep(0.02)
-        mid = [s for s in samples if 1000.0 < s.speed_rpm < 5000.0]
-        assert len(mid) >= 3, "the ramp should be visible in several polls"
-        rate_rpm_s = (mid[-1].speed_rpm - mid[0].speed_rpm) / (mid[-1].t_mono_s - mid[0].t_mono_s)
-        assert 7000.0 < rate_rpm_s < 13000.0
-        assert [s.speed_rpm for s in mid] == sorted(s.speed_rpm for s in mid)
-        last = samples[-1]
-        assert last.running and last.setpoint_rpm == 6000.0 and last.at_speed(0.02)
-        assert spindle.drive_at_speed
+            assert s is not None and s.running and s.setpoint_rpm == 6000.0
+            seen.append((s.speed_rpm, s.at_speed(0.02), spindle.drive_at_speed))
+        # Below the setpoint neither the driver nor the drive says "at speed"; at it, both do.
+        assert all(not ours and not drives for rpm, ours, drives in seen if rpm < 5800.0), seen
+        await wait_for(lambda: spindle.drive_at_speed)
+        last = spindle.state()
+        assert last is not None and last.speed_rpm == 6000.0 and last.at_speed(0.02)
 
 
 async def test_fault_shows_and_reset_clears_without_restarting() -> None:
