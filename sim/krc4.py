@@ -75,6 +75,9 @@ class Krc4Stats:
     sessions: int = 0
     rsi_off: bool = False  # the robot program switched RSI off and ended
     unanswered_before_connect: int = 0
+    # ... of which the sensor did answer, too late (a daemon still starting): they reached it.
+    replied_late_before_connect: int = 0
+    late_arrivals: int = 0  # replies read after their cycle had closed
     capped_cycles: int = 0  # cycles where POSCORR capped the correction
     late_sent: int = 0  # packets sent late on purpose (fault injection "late")
     late_sent_missed: int = 0  # ... whose reply still missed the (shortened) cycle
@@ -100,6 +103,8 @@ class Krc4Stats:
             "sessions": self.sessions,
             "rsi_off": self.rsi_off,
             "unanswered_before_connect": self.unanswered_before_connect,
+            "replied_late_before_connect": self.replied_late_before_connect,
+            "late_arrivals": self.late_arrivals,
             "capped_cycles": self.capped_cycles,
             "late_sent": self.late_sent,
             "late_sent_missed": self.late_sent_missed,
@@ -295,6 +300,10 @@ class Krc4Emulator:
                     return answered
             else:
                 consecutive = 0
+                if st.replies == 1:
+                    # The run's first in-time reply: every late reply so far answered a start-up
+                    # packet, so those start-up packets did reach the sensor.
+                    st.replied_late_before_connect = st.late_arrivals + st.wrong_ipoc
                 answered = True
             self._apply(corr)
             if cfg.correction == "joint":
@@ -334,6 +343,7 @@ class Krc4Emulator:
                     sec, nsec = struct.unpack("qq", cdata[:16])
                     t_rx_ns = sec * 1_000_000_000 + nsec
             if t_rx_ns > deadline_rt_ns:
+                st.late_arrivals += 1
                 return None  # arrived after the cycle closed: a miss for this cycle
             parsed = _parse_reply(data, self.cfg.element, keys)
             if parsed is None:

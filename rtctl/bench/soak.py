@@ -180,7 +180,9 @@ def soak(work: Path, args: argparse.Namespace) -> dict[str, Any]:
     after = [i for i, t in enumerate(rss_t) if t >= window_s / n_slices] or list(range(len(rss_t)))
     slope = slope_per_min([rss_t[i] for i in after], [rss[i] for i in after])
     busy, total = j1[0] - j0[0], j1[1] - j0[1]
-    listened = robot["cycles"] - robot["unanswered_before_connect"]
+    # Sent to a listening daemon: after its first in-time reply, and the start-up packets it did
+    # answer, late (sent before it listened are the rest of the unanswered ones).
+    listened = robot["cycles"] - robot["unanswered_before_connect"] + robot["replied_late_before_connect"]
     link = final["link"]
     return {
         "window_s": round(t1 - t0, 1),
@@ -203,7 +205,9 @@ def soak(work: Path, args: argparse.Namespace) -> dict[str, Any]:
         "emulator_rss_kb": {"first": cell_rss[0], "last": cell_rss[-1]},
         "counts": {
             "robot_sent": robot["cycles"],
-            "robot_sent_before_daemon_listened": robot["unanswered_before_connect"],
+            "robot_sent_before_daemon_listened": robot["unanswered_before_connect"]
+            - robot["replied_late_before_connect"],
+            "robot_start_up_packets_answered_late": robot["replied_late_before_connect"],
             "robot_sent_while_listening": listened,
             "daemon_received": link["received"],
             "daemon_malformed": link["malformed"],
@@ -251,7 +255,8 @@ def format_report(info: dict[str, Any], r: dict[str, Any]) -> str:
         f"  daemon RSS kB: first {r['rss_kb']['first']}  last {r['rss_kb']['last']}  "
         f"max {r['rss_kb']['max']}  slope {r['rss_kb']['slope_kb_per_min']} kB/min",
         f"  cycles: robot sent {c['robot_sent_while_listening']} (+{c['robot_sent_before_daemon_listened']} "
-        f"before the daemon listened), daemon received {c['daemon_received']}, recorded {c['recorded']}",
+        f"before the daemon listened; {c['robot_start_up_packets_answered_late']} start-up packets "
+        f"answered late), daemon received {c['daemon_received']}, recorded {c['recorded']}",
         f"  lost before the daemon {c['lost_before_daemon']}, lost before disk {c['lost_before_disk']}, "
         f"IPOC holes {c['recording_ipoc_holes']}",
         f"  operator: {r['operator']}  alarms: {r['alarms'] or 'none'}  CPU busy {r['machine_cpu_busy']}",
