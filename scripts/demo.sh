@@ -5,7 +5,7 @@
 # duration).  Other arguments go to `rtctl demo` (e.g. --all, --all-plans, --json, --feed-scale K).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+bash scripts/setup.sh --run  # rtctl without the test tools (scripts/test.sh adds them)
 args=()
 speed=quick
 for a in "$@"; do

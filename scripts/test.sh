@@ -6,7 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ "${1:-}" = "--fast" ]; then
   shift
-  [ -x .venv/bin/python ] || bash scripts/setup.sh
+  [ -x .venv/bin/pytest ] || bash scripts/setup.sh  # a venv made by scripts/demo.sh has no test tools
   # Fewer property examples and a 5 s coverage-guided box (CI runs 150 examples and 15 s).
   export HYPOTHESIS_PROFILE="${HYPOTHESIS_PROFILE:-fast}" RTCTL_FUZZ_SECONDS="${RTCTL_FUZZ_SECONDS:-5}"
   # The unit tests marked slow (over ~5 s each: FE convergence, whole CLI plans) run in the full suite.
