@@ -103,12 +103,7 @@ def cached_twin_grid(
     thickness_mm: float, material: str = "6061-T6", cache_dir: Path | None = None
 ) -> TwinGrid:
     """The twin's wall for this thickness, from the cache or built and cached."""
-    f = grid_file(thickness_mm, material, cache_dir)
-    if f.exists():
-        return load_grid(f)
-    grid = build_twin_grid(thickness_mm, material=material)
-    save_grid(grid, f)
-    return grid
+    return load_grid(ensure_twin_grid(thickness_mm, material, cache_dir))
 
 
 def ensure_twin_grid(thickness_mm: float, material: str = "6061-T6", cache_dir: Path | None = None) -> Path:
