@@ -96,13 +96,42 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
+    return int(_module(f"rtctl.bench.{args.what}", f"bench {args.what}").run(args))
+
+
+# Subcommands whose arguments live in their own modules, with their help.  Only the module of the
+# command being run is imported: the planner, the FE stack and the TUI cost ~2 s of imports, paid
+# by every `rtctl run` and `rtctl sim` start (a service restart, every emulator) when eager.
+ELSEWHERE = {
+    "demo": ("rtctl.demo", "run the example cut on the simulated cell"),
+    "plan": ("rtctl.compensation.cli", "offline compensation planner (thesis ch. 3-4)"),
+    "calibrate": ("rtctl.calibration_cli", "fit the tracker and probe frames from measured pairs"),
+    "tui": ("rtctl.tui.app", "operator console"),
+}
+BENCHES = ("cycle", "plan", "estimator", "telemetry", "soak")
+
+
+def _module(name: str, command: str) -> Any:
     import importlib
 
-    mod = importlib.import_module(f"rtctl.bench.{args.what}")
-    return int(mod.run(args))
+    try:
+        return importlib.import_module(name)
+    except ImportError as exc:  # a broken install: say what is missing, not a traceback
+        raise RtctlError(
+            f"rtctl {command}: cannot load {name} ({exc}); reinstall: bash scripts/setup.sh"
+        ) from exc
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _positionals(argv: list[str]) -> list[str]:
+    # The only option before the subcommand is -v/--verbose: the rest is the command's.
+    return [a for a in argv if not a.startswith("-")]
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser for ``argv`` (default: the process's): the arguments of the command named there
+    are complete; the other commands appear in ``--help`` with their help line only."""
+    words = _positionals(sys.argv[1:] if argv is None else argv)
+    wanted = words[0] if words else None
     p = argparse.ArgumentParser(prog="rtctl", description=__doc__)
     p.add_argument("-v", "--verbose", action="store_true")
     sub = p.add_subparsers(dest="command", required=True)
@@ -135,45 +164,34 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("file", type=Path)
     m.set_defaults(fn=_summarize)
 
-    d = sub.add_parser("demo", help="run the example cut on the simulated cell")
-    from rtctl.demo import add_arguments as demo_args
-
-    demo_args(d)
-    d.set_defaults(fn=_demo)
-
     b = sub.add_parser("bench", help="benchmarks (figures for BENCHMARKS.md)")
     bsub = b.add_subparsers(dest="what", required=True)
-    import importlib
-
-    for what in ("cycle", "plan", "estimator", "telemetry", "soak"):
-        try:
-            mod = importlib.import_module(f"rtctl.bench.{what}")
-        except ImportError:
-            continue
+    for what in BENCHES:
         bp = bsub.add_parser(what)
-        mod.add_arguments(bp)
+        if wanted == "bench" and words[1:2] == [what]:
+            _module(f"rtctl.bench.{what}", f"bench {what}").add_arguments(bp)
         bp.set_defaults(fn=_bench)
 
-    for modname, cmd in (
-        ("rtctl.compensation.cli", "plan"),
-        ("rtctl.calibration_cli", "calibrate"),
-        ("rtctl.tui.app", "tui"),
-    ):
-        try:
-            mod = importlib.import_module(modname)
-        except ImportError:
+    for cmd, (modname, help_text) in ELSEWHERE.items():
+        if cmd != wanted:
+            sub.add_parser(cmd, help=help_text)
             continue
-        if hasattr(mod, "add_subcommands"):
+        mod = _module(modname, cmd)
+        if hasattr(mod, "add_subcommands"):  # plan: its own subcommands
             mod.add_subcommands(sub)
         else:
-            cp = sub.add_parser(cmd)
+            cp = sub.add_parser(cmd, help=help_text)
             mod.add_arguments(cp)
-            cp.set_defaults(fn=mod.run)
+            cp.set_defaults(fn=_demo if cmd == "demo" else mod.run)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    try:
+        parser = build_parser(argv)
+    except RtctlError as exc:
+        print(f"rtctl: error: {exc}", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
