@@ -96,7 +96,9 @@ def test_the_demo_plate_is_held_to_the_path_and_compensated(
     assert loop["tracking_error_mm"]["with_feedback"]["rms"] <= 0.1
     assert loop["rsi_stopped"] is False
     none = row["none"]["error_mm"]
-    assert 0.1 < none < 0.3, none  # left thick, as the thesis's 4 mm plate (0.22 mm)
+    # Left thick, within 25 % of the thesis's 4 mm plate (table 3.1: 0.22 mm); the twin's fixture
+    # was fitted to the 6 mm plate only (tests/hil/test_twin.py checks 3 mm alike).
+    assert abs(none - 0.22) <= 0.25 * 0.22, none
     assert row["data-driven"]["improvement_pct"] >= 90.0
     best = row["predictive spatial + angle"]
     assert best["improvement_pct"] >= 80.0 and abs(best["predicted_error_mm"] - best["error_mm"]) <= 0.03

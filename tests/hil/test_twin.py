@@ -1,14 +1,16 @@
 """HIL: the thesis's experiment on the digital twin (cell with a part + daemon, as processes).
 
-One run of rtctl.experiment for 6, 5 and 3 mm (module fixture), as ``rtctl demo --all`` runs it:
-the 6 mm plate first, whose uncompensated cut calibrates the cell for the predictive plans of every
-thickness (the 4 mm plate is the README's demo, tests/hil/test_demo_script.py); then the issue's
-claims are checked on its figures.  Quick settings: the tool moves 12x faster than programmed (the
-twin's spindle alike, so forces are those of the programmed feed); the RSI loop still runs at 4 ms.
-Faster (16x, 24x with the step limit raised) the feedback's lead over the servo lag and a
-stale-sample hold reach the daemon's ±3 mm path-deviation fault on a busy machine.  The planner's
-plans and FE grids and the twin's own part model are cached ($RTCTL_CACHE or ~/.cache/rtctl), so
-only a first run pays for them.
+One run of rtctl.experiment for 6 and 3 mm (module fixture), as ``rtctl demo --all`` runs it: the
+6 mm plate first, whose uncompensated cut calibrates the cell for the predictive plans of the 3 mm
+one, the thinnest and farthest from it; then the issue's claims are checked on its figures.  The
+4 mm plate is the README's demo (tests/hil/test_demo_script.py).  The 5 mm plate, between 6 and
+4 mm, is left to ``rtctl demo --all``: each plate is ~2.5 min of the suite's time.
+
+Quick settings: the tool moves 12x faster than programmed (the twin's spindle alike, so forces are
+those of the programmed feed); the RSI loop still runs at 4 ms.  Faster (16x, 24x with the step
+limit raised) the feedback's lead over the servo lag and a stale-sample hold reach the daemon's
+±3 mm path-deviation fault on a busy machine.  The planner's plans and FE grids and the twin's own
+part model are cached ($RTCTL_CACHE or ~/.cache/rtctl), so only a first run pays for them.
 
 The twin's part model is its own (sim/), not the planner's: these are tests of the planner against
 a cell it can only learn from scans.
@@ -26,11 +28,11 @@ from rtctl.compensation.cell import load_cell
 from rtctl.experiment import ExperimentConfig, ThicknessResult, run_thickness, table
 from rtctl.plan_cache import default_cache_dir
 
-pytestmark = [pytest.mark.hil, pytest.mark.timeout(1500)]
+pytestmark = [pytest.mark.hil, pytest.mark.timeout(1200)]
 
 FEED_SCALE = 12.0
 STEP_MM = 0.1
-THICKNESSES_MM = (6.0, 5.0, 3.0)  # and 4 mm: the README's demo (tests/hil/test_demo_script.py)
+THICKNESSES_MM = (6.0, 3.0)  # and 4 mm: the README's demo (tests/hil/test_demo_script.py)
 CALIBRATION_MM = 6.0  # the one uncompensated cut the cell is fitted from, for every plate
 THESIS_TABLE_3_1_MM = {6.0: 0.15, 5.0: 0.17, 4.0: 0.22, 3.0: 0.27}  # measured, non-compensated
 MAX_HOLDS_PER_PLATE = 3  # tracker-stale holds redone; more says the loop, not the machine, is slow
@@ -80,8 +82,8 @@ def test_uncompensated_error_grows_and_matches_the_thesis_where_not_fitted(
     e = {t: twin[t].cut("none").error_mm for t in THICKNESSES_MM}
     assert all(v is not None and v > 0.05 for v in e.values()), e  # left thick, above scan noise
     assert [e[t] for t in THICKNESSES_MM] == sorted(e[t] for t in THICKNESSES_MM), e  # type: ignore[type-var]
-    # The twin's fixture was fitted to the 6 mm error only: 5, 4 and 3 mm are its predictions.
-    for t in (5.0, 3.0):
+    # The twin's fixture was fitted to the 6 mm error only: 3 mm (and the demo's 4 mm) its predictions.
+    for t in (3.0,):
         got, want = e[t], THESIS_TABLE_3_1_MM[t]
         assert got is not None and abs(got - want) <= 0.25 * want, (t, got, want)
 
@@ -106,7 +108,7 @@ def test_predictive_plan_calibrated_on_one_cut_removes_80_percent_as_predicted(
 
 def test_the_model_predicts_every_cut_it_did_not_plan(twin: dict[float, ThicknessResult]) -> None:
     # The calibrated model's prediction of the uncompensated cut on plates it never saw.
-    for t in (5.0, 3.0):
+    for t in (3.0,):
         c = twin[t].cut("none")
         assert c.predicted_error_mm is not None and c.error_mm is not None
         assert abs(c.predicted_error_mm - c.error_mm) <= 0.03, (t, c.predicted_error_mm, c.error_mm)
