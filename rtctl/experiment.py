@@ -16,10 +16,11 @@ of the thesis's tables 4.7/4.8 is :func:`table`.  ``rtctl demo`` (rtctl/demo.py)
 from __future__ import annotations
 
 import logging
-import multiprocessing
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -513,15 +514,25 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
 def _twin_wall_built(t: float, material: str, cache: Path) -> Iterator[None]:
     """Build the twin's own wall (17 s at first, cached after) in a worker process while the
     planner plans: the cell loads it from the cache, as it has only 30 s to come up."""
-    from rtctl.sim.twin_grid import ensure_twin_grid, grid_file
+    from rtctl.sim.twin_grid import grid_file
 
     if grid_file(t, material, cache).exists():
         yield
         return
-    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        built = pool.submit(ensure_twin_grid, t, material, cache)
-        yield
-        built.result()
+    with tempfile.TemporaryFile("w+") as log:  # a file, not a pipe: a full pipe would stall it
+        argv = [sys.executable, "-m", "rtctl.sim.twin_grid", f"{t:g}", material, str(cache)]
+        worker = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=log, text=True)
+        try:
+            yield
+        except BaseException:  # the planner failed: do not wait for the wall
+            worker.kill()
+            worker.wait()
+            raise
+        code = worker.wait()
+        if code != 0:
+            log.seek(0)
+            tail = log.read()[-2000:].strip()
+            raise RtctlError(f"building the twin's {t:g} mm wall failed (exit {code}): {tail}")
 
 
 P = TypeVar("P", CellProcess, DaemonProcess)

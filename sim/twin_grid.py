@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -19,6 +20,7 @@ from numpy.typing import NDArray
 
 from rtctl.compensation.materials import get_material
 from rtctl.compensation.tooling import CutConditions, EndMill, engagement
+from rtctl.errors import RtctlError
 from rtctl.plan_cache import default_cache_dir
 from rtctl.sim import plate_fe
 from rtctl.sim.plate_fe import BuildTimes, TetMesh, WallGeometry, WallModel
@@ -113,3 +115,26 @@ def ensure_twin_grid(thickness_mm: float, material: str = "6061-T6", cache_dir: 
     if not f.exists():
         save_grid(build_twin_grid(thickness_mm, material=material), f)
     return f
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m rtctl.sim.twin_grid THICKNESS_MM MATERIAL CACHE_DIR``: build and cache one wall
+    unless cached, print its file.  rtctl.experiment runs it beside the planner: a plain process
+    (a spawn pool's resource tracker outlives its parent, and a run must leave nothing behind)."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m rtctl.sim.twin_grid", description=main.__doc__)
+    p.add_argument("thickness_mm", type=float)
+    p.add_argument("material")
+    p.add_argument("cache_dir", type=Path)
+    args = p.parse_args(argv)
+    try:
+        print(ensure_twin_grid(args.thickness_mm, args.material, args.cache_dir))
+    except RtctlError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
