@@ -15,10 +15,10 @@ so the cause stays visible in the traceback.
     │   └── CalibrationError   calibration data (too few / degenerate points)
     ├── ProtocolError          a peer sent something that is not the protocol (RSI XML, tracker line)
     ├── DeviceError            a device link failed (connect, timeout, lost)
-    │   ├── TrackerError
+    │   ├── TrackerError       the tracker's samples cannot be had, whichever link carries them
+    │   │   └── AdsError       ... over TwinCAT ADS (the PLC, its symbols)
     │   ├── RobotLinkError
-    │   ├── SpindleError
-    │   └── AdsError
+    │   └── SpindleError
     ├── SafetyError            a command refused because a precondition does not hold
     ├── ModelError             a planner model cannot give an answer
     │   ├── NotCompensableError   compliance error fraction ε ≥ 1: no finite compensation
@@ -100,8 +100,9 @@ class SpindleError(DeviceError):
     """The spindle link failed or the spindle reports a fault."""
 
 
-class AdsError(DeviceError):
-    """TwinCAT ADS communication failed."""
+class AdsError(TrackerError):
+    """TwinCAT ADS communication failed.  ADS carries the tracker's samples (drivers/ads_tracker.py),
+    so a caller handling "the tracker is gone" handles both links with ``except TrackerError``."""
 
 
 class SafetyError(RtctlError):

@@ -38,7 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
 from rtctl.errors import ConfigError, RtctlError
-from rtctl.geometry import rot_to_zyx_deg
+from rtctl.geometry import quat_conj, quat_exp, quat_log, quat_mul, quat_wxyz_to_rot, rot_to_zyx_deg
 
 Vec = NDArray[np.float64]
 
@@ -83,49 +83,6 @@ class EstimatorConfig:
                 f"estimator.gate_false_reject_prob: must be < 1, got {self.gate_false_reject_prob!r}"
             )
         return self
-
-
-def _quat_mul(p: tuple[float, ...], q: tuple[float, ...]) -> tuple[float, float, float, float]:
-    pw, px, py, pz = p
-    qw, qx, qy, qz = q
-    return (
-        pw * qw - px * qx - py * qy - pz * qz,
-        pw * qx + px * qw + py * qz - pz * qy,
-        pw * qy - px * qz + py * qw + pz * qx,
-        pw * qz + px * qy - py * qx + pz * qw,
-    )
-
-
-def _quat_log(q: tuple[float, ...]) -> tuple[float, float, float]:
-    """Rotation vector (rad) of a unit quaternion, shortest way (q and −q are the same rotation)."""
-    w, x, y, z = q
-    if w < 0.0:
-        w, x, y, z = -w, -x, -y, -z
-    n = math.sqrt(x * x + y * y + z * z)
-    if n < 1e-12:
-        return (2.0 * x, 2.0 * y, 2.0 * z)
-    k = 2.0 * math.atan2(n, w) / n
-    return (k * x, k * y, k * z)
-
-
-def _quat_exp(r: ArrayLike) -> tuple[float, float, float, float]:
-    rx, ry, rz = (float(v) for v in np.asarray(r).reshape(3))
-    th = math.sqrt(rx * rx + ry * ry + rz * rz)
-    if th < 1e-12:
-        return (1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz)
-    s = math.sin(0.5 * th) / th
-    return (math.cos(0.5 * th), s * rx, s * ry, s * rz)
-
-
-def _quat_to_rot(q: tuple[float, ...]) -> Vec:
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 class PoseEstimator:
@@ -217,10 +174,10 @@ class PoseEstimator:
             self.out_of_order += 1
             self.rejected += 1
             return False
-        q_rel = _quat_mul((self._q_ref[0], -self._q_ref[1], -self._q_ref[2], -self._q_ref[3]), q)
+        q_rel = quat_mul(quat_conj(self._q_ref), q)
         z = np.empty(6)
         z[:3] = p
-        z[3:] = _quat_log(q_rel)
+        z[3:] = quat_log(q_rel)
 
         kf = self._kf
         x_saved, P_saved = kf.x.copy(), kf.P.copy()
@@ -252,7 +209,7 @@ class PoseEstimator:
         r = kf.x[3:6]
         if float(r @ r) > self.config.reanchor_rad**2:
             # Move the reference onto the estimate; rates are body rates and stay as they are.
-            self._q_ref = _quat_mul(self._q_ref, _quat_exp(r))
+            self._q_ref = quat_mul(self._q_ref, quat_exp(float(r[0]), float(r[1]), float(r[2])))
             kf.x[3:6] = 0.0
         return True
 
@@ -267,21 +224,22 @@ class PoseEstimator:
         x = self._kf.x
         dt = t_s - self._t_last
         pos = x[:3] + x[6:9] * dt
-        q = _quat_mul(self._q_ref, _quat_exp(x[3:6] + x[9:12] * dt))
+        rv = x[3:6] + x[9:12] * dt
+        q = quat_mul(self._q_ref, quat_exp(float(rv[0]), float(rv[1]), float(rv[2])))
         return pos, q
 
     def predict_matrix(self, t_s: float) -> Vec:
         """4×4 pose extrapolated to ``t_s`` (mm); use this to form rotation errors without Euler angles."""
         pos, q = self.predict_state(t_s)
         T = np.eye(4)
-        T[:3, :3] = _quat_to_rot(q)
+        T[:3, :3] = quat_wxyz_to_rot(q)
         T[:3, 3] = pos
         return T
 
     def predict_pose(self, t_s: float) -> Vec:
         """Pose (x, y, z mm, a, b, c deg; KUKA ZYX) extrapolated to ``t_s`` (tracker time base)."""
         pos, q = self.predict_state(t_s)
-        a, b, c = rot_to_zyx_deg(_quat_to_rot(q))
+        a, b, c = rot_to_zyx_deg(quat_wxyz_to_rot(q))
         return np.array([pos[0], pos[1], pos[2], a, b, c])
 
     @property

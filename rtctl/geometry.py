@@ -77,6 +77,57 @@ def invert(T: Vec) -> Vec:
     return Ti
 
 
+# Quaternions are (w, x, y, z) tuples of floats, scalar first as the tracker sends them (AT960,
+# ADS).  These run every cycle in the estimator: plain floats, no arrays.
+Quat = tuple[float, float, float, float]
+
+
+def quat_mul(p: tuple[float, ...], q: tuple[float, ...]) -> Quat:
+    """Hamilton product ``p·q`` (apply q, then p).
+
+    >>> quat_mul((0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0))  # i·j = k
+    (0.0, 0.0, 0.0, 1.0)
+    """
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    return (
+        pw * qw - px * qx - py * qy - pz * qz,
+        pw * qx + px * qw + py * qz - pz * qy,
+        pw * qy - px * qz + py * qw + pz * qx,
+        pw * qz + px * qy - py * qx + pz * qw,
+    )
+
+
+def quat_conj(q: tuple[float, ...]) -> Quat:
+    """The inverse rotation of a unit quaternion."""
+    return (q[0], -q[1], -q[2], -q[3])
+
+
+def quat_log(q: tuple[float, ...]) -> tuple[float, float, float]:
+    """Rotation vector (rad) of a unit quaternion, the shorter way (q and −q are one rotation).
+
+    >>> [round(v, 6) for v in quat_log((math.cos(0.25), 0.0, 0.0, -math.sin(0.25)))]
+    [0.0, 0.0, -0.5]
+    """
+    w, x, y, z = q
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(x * x + y * y + z * z)
+    if n < 1e-12:
+        return (2.0 * x, 2.0 * y, 2.0 * z)
+    k = 2.0 * math.atan2(n, w) / n
+    return (k * x, k * y, k * z)
+
+
+def quat_exp(rx: float, ry: float, rz: float) -> Quat:
+    """Unit quaternion of the rotation vector (rx, ry, rz) in rad; :func:`quat_log`'s inverse."""
+    th = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if th < 1e-12:
+        return (1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz)
+    s = math.sin(0.5 * th) / th
+    return (math.cos(0.5 * th), s * rx, s * ry, s * rz)
+
+
 def quat_wxyz_to_rot(q: Vec | tuple[float, float, float, float]) -> Vec:
     """Rotation matrix of a unit quaternion (w, x, y, z); normalises first."""
     w, x, y, z = (float(v) for v in q)

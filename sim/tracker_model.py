@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rtctl.drivers.tracker import TrackerStatus
-from rtctl.geometry import rot_to_quat_wxyz, rot_zyx_deg
+from rtctl.geometry import quat_exp, quat_mul, rot_to_quat_wxyz, rot_zyx_deg
 
 #: True probe pose in the tracker frame at monotonic time t: (position mm (3,), quaternion wxyz (4,)).
 PoseSource = Callable[[float], tuple[NDArray[np.float64], NDArray[np.float64]]]
@@ -85,26 +85,6 @@ class ModelCounters:
     speed_warning: int = 0
     invalid_6d: int = 0
     outliers: int = 0
-
-
-def _quat_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
-def _small_rotation_quat(rx: float, ry: float, rz: float) -> tuple[float, float, float, float]:
-    """Unit quaternion of the rotation vector (rx, ry, rz) in radians."""
-    angle = math.sqrt(rx * rx + ry * ry + rz * rz)
-    if angle < 1e-12:
-        return (1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz)
-    s = math.sin(0.5 * angle) / angle
-    return (math.cos(0.5 * angle), rx * s, ry * s, rz * s)
 
 
 @dataclass
@@ -209,7 +189,7 @@ class TrackerModel:
             sr = math.radians(self.noise.orientation_mpe_deg / self.noise.mpe_sigmas)
             # Noise as a small rotation about the probe's axes, composed onto the true orientation,
             # so it stays a unit quaternion and has no Euler-angle singularities.
-            q = _quat_mul(q, _small_rotation_quat(sr * nrm(), sr * nrm(), sr * nrm()))
+            q = quat_mul(q, quat_exp(sr * nrm(), sr * nrm(), sr * nrm()))
         if t_s < f.noise_until:
             s = f.noise_sigma_mm
             x, y, z = x + s * nrm(), y + s * nrm(), z + s * nrm()

@@ -16,7 +16,7 @@ import pytest
 
 from rtctl.drivers.ads_tracker import SAMPLE_LAYOUT, AdsTracker, AdsTrackerConfig
 from rtctl.drivers.tracker import TrackerStatus
-from rtctl.errors import AdsError, ConfigError
+from rtctl.errors import AdsError, ConfigError, TrackerError
 from rtctl.sim.ads_peer import AdsPeer, AdsPeerConfig
 from rtctl.sim.tracker_model import static_pose_source
 
@@ -175,6 +175,7 @@ async def test_no_plc_raises_ads_error_from_the_pyads_error() -> None:
         async with AdsTracker(fast(port)):
             pass
     assert isinstance(info.value.__cause__, pyads.ADSError)
+    assert isinstance(info.value, TrackerError)  # one kind for "no tracker", over ADS or TCP
 
 
 async def test_unknown_sample_symbol_raises_ads_error_naming_it() -> None:
