@@ -83,7 +83,8 @@ def _sim(args: argparse.Namespace) -> int:
 
 
 def _summarize(args: argparse.Namespace) -> int:
-    from rtctl.summary import load_recording, summarize
+    from rtctl.recording import load_recording
+    from rtctl.summary import summarize
 
     print(json.dumps(summarize(load_recording(args.file)), indent=2))
     return 0

@@ -48,42 +48,6 @@ from rtctl.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
 
-RECORD_FIELDS = (
-    "ipoc",
-    "t_rx_ns",
-    "t_tx_ns",
-    "state",
-    "phase",
-    "robot_delay",
-    "sp_x",
-    "sp_y",
-    "sp_z",
-    "sp_a",
-    "sp_b",
-    "sp_c",
-    "m_x",
-    "m_y",
-    "m_z",
-    "m_a",
-    "m_b",
-    "m_c",
-    "e_x",
-    "e_y",
-    "e_z",
-    "e_a",
-    "e_b",
-    "e_c",
-    "corr_x",
-    "corr_y",
-    "corr_z",
-    "corr_a",
-    "corr_b",
-    "corr_c",
-    "tracker_status",
-    "tracker_age_us",
-    "tracker_seq",
-    "est_rejected",
-)
 _NAN6 = (float("nan"),) * 6
 # A packet more than this far from the last IPOC (or going backwards) means RSI was restarted.
 RSI_RESTART_GAP_MS = 1000

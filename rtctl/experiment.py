@@ -38,7 +38,7 @@ from rtctl.errors import RtctlError
 from rtctl.examples import PLATE_X_MM, TIP_Z_MM, TOOL_DOWN_ABC_DEG, thesis_cut_path
 from rtctl.experiment_plans import PREDICTIVE, PlatePredictor, calibrate, thesis_plan
 from rtctl.path import ToolPath, save_path
-from rtctl.summary import load_recording
+from rtctl.recording import load_recording
 from rtctl.testing.procs import CellProcess, DaemonProcess, free_port
 
 log = logging.getLogger(__name__)

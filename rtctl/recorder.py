@@ -19,18 +19,10 @@ from pathlib import Path
 from types import TracebackType
 from typing import Self
 
-from rtctl.control import RECORD_FIELDS
 from rtctl.errors import DeviceError
+from rtctl.recording import HEADER, format_value
 
 log = logging.getLogger(__name__)
-
-HEADER = "# rtctl recording v1\n" + ",".join(RECORD_FIELDS) + "\n"
-
-
-def _fmt(v: object) -> str:
-    if isinstance(v, float):
-        return "" if v != v else f"{v:.5f}"  # NaN → empty field
-    return str(v)
 
 
 class Recorder:
@@ -75,7 +67,7 @@ class Recorder:
         q = self._queue
         lines = []
         while q:
-            lines.append(",".join(_fmt(v) for v in q.popleft()))
+            lines.append(",".join(format_value(v) for v in q.popleft()))
         if lines:
             f.write("\n".join(lines) + "\n")  # type: ignore[attr-defined]
             f.flush()  # type: ignore[attr-defined]

@@ -2,56 +2,7 @@
 
 from __future__ import annotations
 
-import math
-from pathlib import Path
-
 import numpy as np
-
-from rtctl.errors import InputError
-
-
-def load_recording(file: Path | str) -> dict[str, np.ndarray]:
-    """Columns of a recording as arrays (numbers as float, state/phase as str).
-
-    The recorder writes whole lines, each ending in a newline, so only the last line can be torn
-    (a kill mid-write): it is dropped.  Every line before it must parse; one that does not is an
-    :class:`InputError` naming the file, the line and the field.  A file that ends inside its
-    two-line header (killed right after start) holds no cycles and says so.
-    """
-    file = Path(file)
-    src = str(file)
-    try:
-        text = file.read_text(encoding="ascii")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read recording: {exc}", source=src) from exc
-    lines = text.split("\n")
-    lines.pop()  # "" after the final newline, or the torn last line
-    if not lines or not lines[0].startswith("# rtctl recording"):
-        raise InputError("not an rtctl recording (missing header)", source=src, line=1)
-    if len(lines) < 2:
-        raise InputError("no cycles recorded (the file ends inside its header)", source=src, line=2)
-    header = lines[1].split(",")
-    text_cols = [i for i, name in enumerate(header) if name in ("state", "phase")]
-    num_cols = [i for i, name in enumerate(header) if name not in ("state", "phase")]
-    nums: list[list[float]] = []
-    texts: list[list[str]] = []
-    for lineno, line in enumerate(lines[2:], start=3):
-        row = line.split(",")  # the recorder never quotes: no field contains a comma
-        if len(row) != len(header):
-            raise InputError(f"expected {len(header)} fields, found {len(row)}", source=src, line=lineno)
-        vals = []
-        for i in num_cols:
-            v = row[i]
-            try:
-                vals.append(float(v) if v else math.nan)  # NaN is written as an empty field
-            except ValueError:
-                raise InputError("not a number", source=src, line=lineno, field=header[i], value=v) from None
-        nums.append(vals)
-        texts.append([row[i] for i in text_cols])
-    num = np.array(nums, dtype=float).reshape(len(nums), len(num_cols))
-    by_index = {i: num[:, k].copy() for k, i in enumerate(num_cols)}
-    by_index |= {i: np.array([t[k] for t in texts], dtype=object) for k, i in enumerate(text_cols)}
-    return {name: by_index[i] for i, name in enumerate(header)}
 
 
 def summarize(cols: dict[str, np.ndarray]) -> dict[str, object]:

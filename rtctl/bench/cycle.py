@@ -40,6 +40,7 @@ import numpy as np
 
 from rtctl.examples import thesis_cut_path
 from rtctl.path import save_path
+from rtctl.recording import read_header
 from rtctl.testing.procs import CellProcess, DaemonProcess, _Proc, free_port, temp_workdir
 
 GOAL_P999_US = 1000.0
@@ -232,8 +233,8 @@ def _recording_window(file: Path, t0_ns: int, t1_ns: int) -> dict[str, Any]:
     proc_us: list[float] = []
     states: dict[str, int] = {}
     with file.open(encoding="ascii") as f:
-        next(f)  # "# rtctl recording v1"
-        for row in csv.DictReader(f):
+        names = read_header(f, str(file))
+        for row in csv.DictReader(f, fieldnames=names):
             try:
                 t_rx, t_tx = int(row["t_rx_ns"]), int(row["t_tx_ns"])
             except (KeyError, TypeError, ValueError):

@@ -42,6 +42,7 @@ from rtctl.bench.cycle import (
 )
 from rtctl.examples import thesis_cut_path
 from rtctl.path import save_path
+from rtctl.recording import read_header
 from rtctl.testing.procs import CellProcess, DaemonProcess, free_port, temp_workdir
 
 CYCLE_MS = 4
@@ -74,10 +75,8 @@ def scan_recording(file: Path) -> dict[str, Any]:
     """Line count and IPOC continuity of a recording, streamed (a soak's file is large)."""
     rows = torn = holes = restarts = 0
     prev: int | None = None
-    n_fields: int | None = None
     with file.open(encoding="ascii") as f:
-        next(f)  # "# rtctl recording v1"
-        n_fields = len(next(f).split(","))
+        n_fields = len(read_header(f, str(file)))
         for line in f:
             parts = line.rstrip("\n").split(",")
             if len(parts) != n_fields or not line.endswith("\n"):

@@ -42,7 +42,7 @@ with atheris.instrument_imports(include=["rtctl"]):
         ProtocolError,
     )
     from rtctl.path import parse_path
-    from rtctl.summary import load_recording
+    from rtctl.recording import load_recording
 
 STRICT = "--strict" in sys.argv
 if STRICT:

@@ -27,7 +27,7 @@ from rtctl.errors import CalibrationError, ConfigError, InputError, PathFileErro
 from rtctl.examples import thesis_cut_path
 from rtctl.path import format_path, load_path, parse_path
 from rtctl.recorder import HEADER
-from rtctl.summary import load_recording
+from rtctl.recording import load_recording
 
 from .strategies import mutated, token_mutated
 

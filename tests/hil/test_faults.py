@@ -35,7 +35,7 @@ import numpy as np
 import pytest
 
 from rtctl.config import LimitsConfig
-from rtctl.summary import load_recording
+from rtctl.recording import load_recording
 from rtctl.testing.mosquitto import Mosquitto
 from rtctl.testing.procs import DaemonProcess, free_port
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from rtctl.summary import load_recording
+from rtctl.recording import load_recording
 from rtctl.testing.mosquitto import Mosquitto
 from rtctl.testing.procs import free_port
 

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from rtctl.examples import TIP_Z_MM, thesis_cut_path
-from rtctl.summary import load_recording, summarize
+from rtctl.recording import load_recording
+from rtctl.summary import summarize
 from rtctl.testing.plugin import shared_machine_config
 
 pytestmark = pytest.mark.hil

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rtctl.control import RECORD_FIELDS
 from rtctl.recorder import Recorder
-from rtctl.summary import load_recording, summarize
+from rtctl.recording import RECORD_FIELDS, load_recording
+from rtctl.summary import summarize
 
 
 def record(i: int, state: str = "running", phase: str = "cut") -> tuple[object, ...]:
