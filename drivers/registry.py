@@ -1,8 +1,14 @@
-"""Pick device backends from the typed config (python-can style registry)."""
+"""Pick device backends from the typed config (python-can style registry).
+
+The daemon holds each device by its interface (:class:`Tracker`, :class:`Spindle`); which backend
+sits behind it is the config's business and this module's, and each backend's module is imported
+only when it is the one configured.
+"""
 
 from __future__ import annotations
 
-from rtctl.config import TrackerLinkConfig
+from rtctl.config import SpindleLinkConfig, TrackerLinkConfig
+from rtctl.drivers.spindle import Spindle
 from rtctl.drivers.tracker import Tracker
 
 
@@ -18,4 +24,15 @@ def make_tracker(cfg: TrackerLinkConfig) -> Tracker | None:
         from rtctl.drivers.ads_tracker import AdsTracker
 
         return AdsTracker(cfg.ads)
+    raise AssertionError(cfg.backend)  # Literal-validated by the config loader
+
+
+def make_spindle(cfg: SpindleLinkConfig) -> Spindle | None:
+    """The configured spindle backend, not yet opened (``async with`` it); None for "none"."""
+    if cfg.backend == "none":
+        return None
+    if cfg.backend == "modbus":
+        from rtctl.drivers.modbus_spindle import ModbusSpindle
+
+        return ModbusSpindle(cfg.modbus)
     raise AssertionError(cfg.backend)  # Literal-validated by the config loader

@@ -23,9 +23,9 @@ from typing import Any
 from rtctl.api import ApiServer, default_socket_path
 from rtctl.config import Config
 from rtctl.control import Controller
-from rtctl.drivers.modbus_spindle import ModbusSpindle
-from rtctl.drivers.registry import make_tracker
+from rtctl.drivers.registry import make_spindle, make_tracker
 from rtctl.drivers.rsi import RsiLink, builder_for
+from rtctl.drivers.spindle import Spindle
 from rtctl.drivers.tracker import Tracker
 from rtctl.errors import DeviceError, RtctlError, SafetyError
 from rtctl.path import load_path
@@ -85,7 +85,7 @@ class Daemon:
         self.controller: Controller | None = None
         self.link: RsiLink | None = None
         self.recorder: Recorder | None = None
-        self.spindle: ModbusSpindle | None = None
+        self.spindle: Spindle | None = None
         self.telemetry: Telemetry | None = None
         self.watchdog: Watchdog | None = None
         self.tracker_unused: str | None = None  # why the loop does not use the tracker, if it does not
@@ -283,8 +283,9 @@ class Daemon:
         async with AsyncExitStack() as stack:
             stack.callback(notifier.close)
             tracker, self.tracker_unused = await open_tracker(cfg, stack)
-            if cfg.spindle.backend == "modbus":
-                self.spindle = await stack.enter_async_context(ModbusSpindle(cfg.spindle.modbus))
+            spindle = make_spindle(cfg.spindle)
+            if spindle is not None:
+                self.spindle = await stack.enter_async_context(spindle)
             if cfg.recorder.enabled:
                 self.recorder = await stack.enter_async_context(
                     Recorder(cfg.recorder.directory, cfg.recorder.flush_interval_s)
