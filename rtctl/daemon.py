@@ -23,7 +23,7 @@ from typing import Any
 from rtctl.api import ApiServer, default_socket_path
 from rtctl.config import Config
 from rtctl.control import Controller
-from rtctl.drivers.registry import make_spindle, make_tracker
+from rtctl.devices import make_spindle, make_tracker
 from rtctl.drivers.rsi import RsiLink, builder_for
 from rtctl.drivers.spindle import Spindle
 from rtctl.drivers.tracker import Tracker

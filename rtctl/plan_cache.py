@@ -8,8 +8,11 @@ import json
 import os
 from dataclasses import asdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from rtctl.compensation.planner import PlanInputs
+if TYPE_CHECKING:  # only a type here: the twin (rtctl.sim.twin_grid) uses this module too, and
+    # must not load the planner's models (the import contracts in pyproject.toml)
+    from rtctl.compensation.planner import PlanInputs
 
 
 def default_cache_dir() -> Path:

@@ -1,11 +1,11 @@
-"""The daemon holds devices by their interface; the config picks the backend (drivers/registry.py)."""
+"""The daemon holds devices by their interface; the config picks the backend (rtctl/devices.py)."""
 
 from __future__ import annotations
 
 import pytest
 
 from rtctl.config import SpindleLinkConfig, TrackerLinkConfig
-from rtctl.drivers.registry import make_spindle, make_tracker
+from rtctl.devices import make_spindle, make_tracker
 from rtctl.drivers.spindle import Spindle
 from rtctl.drivers.tracker import Tracker
 
