@@ -27,6 +27,7 @@ from typing import Any
 
 import pyads
 
+from rtctl.drivers.link import Backoff, check_backoff
 from rtctl.drivers.tracker import Tracker
 from rtctl.drivers.tracker_checks import LogLimiter, sample_or_reason
 from rtctl.errors import AdsError, ConfigError
@@ -63,9 +64,10 @@ class AdsTrackerConfig:
             )
         if not 0 < self.tcp_port < 65536:
             raise ConfigError(f"AdsTrackerConfig.tcp_port must be 1..65535 (got {self.tcp_port!r})")
-        for name in ("poll_period_s", "timeout_s", "connect_timeout_s", "reconnect_min_s", "reconnect_max_s"):
+        for name in ("poll_period_s", "timeout_s", "connect_timeout_s"):
             if not getattr(self, name) > 0.0:
                 raise ConfigError(f"AdsTrackerConfig.{name} must be > 0 s (got {getattr(self, name)!r})")
+        check_backoff("AdsTrackerConfig", self.reconnect_min_s, self.reconnect_max_s)
 
     @property
     def where(self) -> str:
@@ -202,7 +204,7 @@ class AdsTracker(Tracker):
 
     def _poll_loop(self) -> None:
         cfg = self.config
-        backoff_s = cfg.reconnect_min_s
+        backoff = Backoff(cfg.reconnect_min_s, cfg.reconnect_max_s)
         last_seq: int | None = None
         next_s = time.monotonic()
         try:
@@ -212,10 +214,9 @@ class AdsTracker(Tracker):
                         self._connect()
                     except _ADS_ERRORS as exc:
                         self._limiter.warning("%s: reconnect failed: %s", cfg.where, exc)
-                        self._stop.wait(backoff_s)
-                        backoff_s = min(2 * backoff_s, cfg.reconnect_max_s)
+                        self._stop.wait(backoff.next_s())
                         continue
-                    backoff_s = cfg.reconnect_min_s
+                    backoff.reset()
                     self._call(self._on_reconnected)
                 try:
                     raw = self._read(self._conn)

@@ -21,6 +21,7 @@ import logging
 import time
 from dataclasses import dataclass
 
+from rtctl.drivers.link import Backoff, check_backoff
 from rtctl.drivers.tracker import Tracker, TrackerSample
 from rtctl.drivers.tracker_checks import LogLimiter, sample_or_reason
 from rtctl.errors import ConfigError, ProtocolError, TrackerError
@@ -47,15 +48,11 @@ class AT960Config:
     def __post_init__(self) -> None:
         if not 0 < self.port < 65536:
             raise ConfigError(f"AT960Config.port must be 1..65535 (got {self.port!r})")
-        for name in ("connect_timeout_s", "silence_timeout_s", "reconnect_min_s", "reconnect_max_s"):
+        for name in ("connect_timeout_s", "silence_timeout_s"):
             value = getattr(self, name)
             if not value > 0.0:
                 raise ConfigError(f"AT960Config.{name} must be > 0 s (got {value!r})")
-        if self.reconnect_max_s < self.reconnect_min_s:
-            raise ConfigError(
-                f"AT960Config.reconnect_max_s ({self.reconnect_max_s}) is below"
-                f" reconnect_min_s ({self.reconnect_min_s})"
-            )
+        check_backoff("AT960Config", self.reconnect_min_s, self.reconnect_max_s)
 
 
 def parse_sample_line(line: bytes, t_rx_mono_s: float) -> TrackerSample | str:
@@ -239,14 +236,13 @@ class AT960Tracker(Tracker):
                     break
             self.connected = False
             log.warning("AT960 %s: connection lost, reconnecting", self.where)
-            backoff_s = cfg.reconnect_min_s
+            backoff = Backoff(cfg.reconnect_min_s, cfg.reconnect_max_s)
             while True:
-                await asyncio.sleep(backoff_s)
+                await asyncio.sleep(backoff.next_s())
                 try:
                     await self._connect()
                     break
                 except (OSError, TimeoutError, ProtocolError) as exc:
                     self._limiter.warning("AT960 %s: reconnect failed: %s", self.where, exc)
-                    backoff_s = min(2 * backoff_s, cfg.reconnect_max_s)
             self.counters.reconnects += 1
             log.info("AT960 %s reconnected", self.where)

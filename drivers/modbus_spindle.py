@@ -22,6 +22,7 @@ from typing import Any
 from pymodbus.client import AsyncModbusTcpClient
 from pymodbus.exceptions import ModbusException
 
+from rtctl.drivers.link import Backoff, OutageLog, check_backoff
 from rtctl.drivers.spindle import Spindle, SpindleState
 from rtctl.errors import ConfigError, SpindleError
 from rtctl.tasks import cancel_and_wait
@@ -66,12 +67,10 @@ class SpindleConfig:
 
     def validate(self) -> None:
         """Raise ConfigError naming the key of the first bad value."""
-        positive = ("timeout_s", "poll_period_s", "reconnect_min_s", "reconnect_max_s", "max_rpm")
-        for key in (*positive, "rpm_per_count"):
+        for key in ("timeout_s", "poll_period_s", "max_rpm", "rpm_per_count"):
             if not getattr(self, key) > 0:
                 raise ConfigError(f"spindle.{key} must be > 0 (got {getattr(self, key)!r})")
-        if self.reconnect_max_s < self.reconnect_min_s:
-            raise ConfigError("spindle.reconnect_max_s must be >= spindle.reconnect_min_s")
+        check_backoff("spindle", self.reconnect_min_s, self.reconnect_max_s)
         if not 0 <= self.device_id <= 247:
             raise ConfigError(f"spindle.device_id must be 0..247 (got {self.device_id})")
         for key in ("hr_command", "hr_setpoint", "ir_status", "ir_speed", "ir_fault_code"):
@@ -118,6 +117,7 @@ class ModbusSpindle(Spindle):
         self._client: AsyncModbusTcpClient | None = None
         self._stack = contextlib.AsyncExitStack()
         self._task: asyncio.Task[None] | None = None
+        self._outage = OutageLog(log, f"spindle link {config.host}:{config.port}")
 
     @property
     def drive_at_speed(self) -> bool:
@@ -168,8 +168,7 @@ class ModbusSpindle(Spindle):
 
     async def _run(self) -> None:
         c = self.config
-        delay_s = c.reconnect_min_s
-        logged_down = False  # one warning per outage, not one per retry
+        backoff = Backoff(c.reconnect_min_s, c.reconnect_max_s)
         while True:
             client = AsyncModbusTcpClient(
                 c.host, port=c.port, name="spindle", timeout=c.timeout_s, retries=0, reconnect_delay=0
@@ -181,19 +180,14 @@ class ModbusSpindle(Spindle):
                 await self._poll(client)  # returns only by raising
             except (TimeoutError, SpindleError, ModbusException, OSError) as exc:
                 if self.connected:  # it was up: a fresh outage starts the backoff afresh
-                    delay_s = c.reconnect_min_s
-                    logged_down = False
-                if not logged_down:
-                    log.warning(
-                        "spindle link down (%s); retrying, backoff up to %.1f s", exc, c.reconnect_max_s
-                    )
-                    logged_down = True
+                    backoff.reset()
+                    self._outage.up()
+                self._outage.down(exc)
             finally:
                 self.connected = False
                 self._client = None
                 client.close()
-            await asyncio.sleep(delay_s)
-            delay_s = min(2.0 * delay_s, c.reconnect_max_s)
+            await asyncio.sleep(backoff.next_s())
 
     async def _poll(self, client: AsyncModbusTcpClient) -> None:
         c = self.config

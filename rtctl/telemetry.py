@@ -34,6 +34,7 @@ from typing import Any, Self
 
 import aiomqtt
 
+from rtctl.drivers.link import Backoff, OutageLog, check_backoff
 from rtctl.errors import ConfigError
 from rtctl.mqtt_auth import ALLOWED_COMMANDS, CommandRejected, CommandVerifier, read_secret
 from rtctl.tasks import cancel_and_wait
@@ -72,9 +73,10 @@ class MqttConfig:
     command_names: tuple[str, ...] = ("status", "hold", "stop")
 
     def validate(self) -> None:
-        for key in ("rate_hz", "timeout_s", "reconnect_min_s", "reconnect_max_s", "command_window_s"):
+        for key in ("rate_hz", "timeout_s", "command_window_s"):
             if not getattr(self, key) > 0:
                 raise ConfigError(f"mqtt.{key} must be > 0 (got {getattr(self, key)!r})")
+        check_backoff("mqtt", self.reconnect_min_s, self.reconnect_max_s)
         if self.alarm_queue < 1 or self.keepalive_s < 1:
             raise ConfigError("mqtt.alarm_queue and mqtt.keepalive_s must be >= 1")
         for key in ("topic_prefix", "cell"):
@@ -192,16 +194,16 @@ class Telemetry:
 
     async def _run(self) -> None:
         c = self.config
-        delay_s = c.reconnect_min_s
-        logged_down = False
+        backoff = Backoff(c.reconnect_min_s, c.reconnect_max_s)
+        outage = OutageLog(log, f"mqtt broker {c.host}:{c.port}")
         while True:
             try:
                 async with self._client() as client:
                     await client.publish(c.topic("state"), b"online", qos=1, retain=True)
                     self.connected = True
                     self.counters.connects += 1
-                    delay_s = c.reconnect_min_s
-                    logged_down = False
+                    backoff.reset()
+                    outage.up()
                     log.info("mqtt connected to %s:%d as %s", c.host, c.port, c.topic("state"))
                     try:
                         async with asyncio.TaskGroup() as tg:
@@ -216,18 +218,10 @@ class Telemetry:
                             )
                         raise
             except* (aiomqtt.MqttError, OSError) as eg:
-                if not logged_down:
-                    log.warning(
-                        "mqtt broker %s:%d unavailable (%s); retrying with backoff",
-                        c.host,
-                        c.port,
-                        eg.exceptions[0],
-                    )
-                    logged_down = True
+                outage.down(eg.exceptions[0])
             finally:
                 self.connected = False
-            await asyncio.sleep(delay_s)
-            delay_s = min(2.0 * delay_s, c.reconnect_max_s)
+            await asyncio.sleep(backoff.next_s())
 
     async def _publish_loop(self, client: aiomqtt.Client) -> None:
         c = self.config
