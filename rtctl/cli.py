@@ -42,7 +42,10 @@ def _run(args: argparse.Namespace) -> int:
         max_seconds=args.max_seconds,
         exit_when_done=args.exit_when_done,
     )
-    return asyncio.run(daemon.run())
+    from rtctl.logsetup import queued_logging
+
+    with queued_logging():  # the cycle never waits on a log write
+        return asyncio.run(daemon.run())
 
 
 def _api(args: argparse.Namespace) -> int:
