@@ -516,15 +516,13 @@ class Controller:
     def _run_step(self, now: float, meas: np.ndarray | None) -> np.ndarray:
         feedback = self.cfg.control.feedback
         if feedback:
-            reason = self._tracker_blocker(now)
-            if reason is None:
-                for check in self.hold_checks:
-                    reason = check()
-                    if reason:
-                        break
+            # Which check holds decides what may resume it (auto_resume: only the tracker's own
+            # hold), so that is kept by where the reason came from, never read from its text.
+            tracker_reason = self._tracker_blocker(now)
+            reason = tracker_reason or next((r for r in (check() for check in self.hold_checks) if r), None)
             if reason is not None:
                 self.state = State.HOLD
-                self._hold_for_tracker = reason.startswith("tracker") or reason.startswith("no tracker")
+                self._hold_for_tracker = tracker_reason is not None
                 self.raise_alarm("hold", f"holding: {reason}")
                 return np.zeros(6)
         else:

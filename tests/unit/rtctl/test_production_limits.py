@@ -302,6 +302,21 @@ def test_auto_resume_waits_for_the_estimate_to_settle_and_never_over_a_spindle_f
     assert cell.ctl.state is State.HOLD
 
 
+def test_auto_resume_resumes_only_the_trackers_own_hold() -> None:
+    # A hold from another check (a cell interlock) waits for the operator even with auto_resume
+    # on, once the check clears: what held is kept by the check, not read from the reason's text.
+    cfg = Config()
+    cell = Cell(replace(cfg, control=replace(cfg.control, auto_resume=True)))
+    cell.cut()
+    guard: list[str | None] = ["tracker stand guard door open"]  # its text starts with "tracker"
+    cell.ctl.hold_checks.append(lambda: guard[0])
+    assert cell.step() == ZERO6 and cell.ctl.state is State.HOLD
+    guard[0] = None
+    for _ in range(500):  # 2 s with every check clear and the tracker settled
+        assert cell.step() == ZERO6
+    assert cell.ctl.state is State.HOLD
+
+
 # ------------------------------------------------------------------ no_joints
 
 
