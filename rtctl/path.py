@@ -33,6 +33,11 @@ POSE_COLUMNS = ("x_mm", "y_mm", "z_mm", "a_deg", "b_deg", "c_deg")
 OFFSET_COLUMNS = ("dx_mm", "dy_mm", "dz_mm", "da_deg", "db_deg", "dc_deg")
 MAX_ABS_B_DEG = 80.0
 MAX_FEED_MM_MIN = 30000.0  # 0.5 m/s: far above any milling feed; a larger number is a typo
+# Bounds on any coordinate or offset: a cell is metres across, and KUKA angles lie in ±180°.  A
+# number past them is a typo or a unit slip, and near float's range it would overflow to inf in
+# the path's own arithmetic (segment lengths) rather than be refused.
+MAX_ABS_MM = 100_000.0
+MAX_ABS_DEG = 360.0
 
 
 @dataclass
@@ -78,6 +83,16 @@ def validate(path: ToolPath) -> None:
     if not np.all(np.isfinite(p)):
         i = int(np.argwhere(~np.isfinite(p))[0][0])
         raise PathFileError(f"point {i} is not finite", source=src, field="points")
+    for what, arr in (("points", p), ("point_offsets", path.point_offsets_mm_deg)):
+        if arr is not None and arr.ndim == 2 and arr.shape[1] == 6 and np.all(np.isfinite(arr)):
+            far = (np.abs(arr[:, :3]) > MAX_ABS_MM).any(axis=1) | (np.abs(arr[:, 3:]) > MAX_ABS_DEG).any(
+                axis=1
+            )
+            if far.any():
+                i = int(np.argmax(far))
+                raise PathFileError(
+                    f"{what} {i} beyond ±{MAX_ABS_MM:g} mm or ±{MAX_ABS_DEG:g}°", source=src, field=what
+                )
     if not (math.isfinite(path.feed_mm_min) and 0.0 < path.feed_mm_min <= MAX_FEED_MM_MIN):
         raise PathFileError(
             f"feed must be in (0, {MAX_FEED_MM_MIN:g}] mm/min",
@@ -129,6 +144,10 @@ def _numbers(tokens: list[str], source: str, line: int, names: tuple[str, ...]) 
             raise PathFileError("not a number", source=source, line=line, field=name, value=tok) from None
         if not math.isfinite(v):
             raise PathFileError("must be finite", source=source, line=line, field=name, value=tok)
+        bound = MAX_ABS_DEG if name.endswith("_deg") else MAX_ABS_MM
+        if abs(v) > bound:
+            unit = "°" if name.endswith("_deg") else " mm"
+            raise PathFileError(f"beyond ±{bound:g}{unit}", source=source, line=line, field=name, value=tok)
         out.append(v)
     return out
 

@@ -57,6 +57,8 @@ def test_shipped_example_is_the_thesis_cut() -> None:
         (GOOD.replace("rtctl-path/1", "rtctl-path/9"), 1, "format"),
         (GOOD.replace("1570 -11.7 810 0 0 180", "1480 -11.7 810 0 0 180"), None, "points"),
         (GOOD.replace(" 0 0 180", " 0 89 180"), None, "b_deg"),
+        (GOOD.replace("1570 -11.7 810", "1570 -11.7 1e300"), 7, "z_mm"),  # would overflow to inf
+        (GOOD.replace("1570 -11.7 810 0 0 180", "1570 -11.7 810 0 0 1800"), 7, "c_deg"),
     ],
 )
 def test_bad_files_name_the_line_and_field(text: str, line: int | None, field: str | None) -> None:
