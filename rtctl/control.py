@@ -12,8 +12,9 @@ Sensor-guided motion (thesis §3.4): the robot program only switches RSI on; the
 cycle; |(P0 + C_k) − sp_k| (how far feedback has pushed the robot off its own nominal path) is
 limited in total and a breach is a fault.  Anything but RUNNING sends "stay where you are".
 
-The cycle is synchronous and allocation-light; it never awaits, logs or touches the disk.  The
-recorder and telemetry get a tuple appended to an in-memory queue.
+The cycle is synchronous and allocation-light; it never awaits or touches the disk, and its few
+log lines (alarms) only queue a record (rtctl/logsetup.py).  The recorder and telemetry get a
+tuple appended to an in-memory queue.  Where the tool is comes from :mod:`rtctl.tool_pose`.
 """
 
 from __future__ import annotations
@@ -29,21 +30,15 @@ import numpy as np
 
 from rtctl.config import Config
 from rtctl.drivers.rsi_protocol import RobotPacket
-from rtctl.drivers.tracker import Tracker, TrackerSample
+from rtctl.drivers.tracker import Tracker
 from rtctl.errors import SafetyError
 from rtctl.estimation import PoseEstimator
-from rtctl.geometry import (
-    invert,
-    matrix_to_pose,
-    pose_to_matrix,
-    quat_wxyz_to_rot,
-    rot_to_quat_wxyz,
-    wrap_deg,
-)
+from rtctl.geometry import wrap_deg
 from rtctl.path import ToolPath
 from rtctl.pid import PosePid
 from rtctl.robot.model import RobotModel
 from rtctl.safety import Phase, State, next_state
+from rtctl.tool_pose import ToolPoseSource
 from rtctl.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
@@ -94,8 +89,9 @@ class Controller:
         # Monotonic seconds, for what happens between packets (operator commands, alarms, the
         # retract decision); the cycle itself runs on each packet's receive time.  Tests inject one.
         self.clock = clock
-        self.tracker = tracker
         self._record = record
+        self.pose_source = ToolPoseSource(config, tracker)
+        self._stale_s = config.limits.tracker_stale_ms / 1000.0
         self.dt_s = config.rsi.cycle_ms / 1000.0
         c, lim = config.control, config.limits
         self.pid = PosePid(
@@ -108,8 +104,6 @@ class Controller:
             c.integral_limit_mm_s,
             c.integral_limit_deg_s,
         )
-        self.T_base_tracker = pose_to_matrix(config.frames.T_base_tracker)
-        self.T_probe_tool = invert(pose_to_matrix(config.frames.T_tool_probe))
         self.state = State.IDLE
         self.phase = Phase.NONE
         self.path: ToolPath | None = None
@@ -137,17 +131,8 @@ class Controller:
         # Increments sent, newest last: a late reply's increment is never applied by the robot (it
         # says so by raising <Delay>), so it is taken back out of C (_forget_lost), in either mode.
         self._sent: deque[np.ndarray] = deque(maxlen=32)
-        self._meas_cache: tuple[int, np.ndarray] | None = None
         self.progress = 0.0  # fraction of the cut done
-        self.estimator: PoseEstimator | None = None
-        if config.control.estimator and tracker is not None:
-            self.estimator = PoseEstimator(config.estimator)
-            tracker.on_sample = self._on_sample
-        self._lead_s = config.control.estimator_lead_ms / 1000.0
-        self._stale_s = config.limits.tracker_stale_ms / 1000.0
         self._hold_for_tracker = False
-        self._clock_offset_s = float("inf")  # tracker clock → monotonic, see _on_sample
-        self._pending: list[TrackerSample] = []  # samples waiting for after_reply()
         self.robot_model: RobotModel | None = None
         if config.robot.model != "none":
             self.robot_model = RobotModel(tool_pose=config.robot.tool_pose)
@@ -329,71 +314,19 @@ class Controller:
             self.raise_alarm("rsi_config", reason)
 
     def _tracker_blocker(self, now: float) -> str | None:
-        if self.tracker is None:
-            return "no tracker configured (use --dry-run to stream without feedback)"
-        if not self.tracker.connected:
-            # A lost link is known at once; waiting for the last sample to go stale would let
-            # the cut run blind for up to limits.tracker_stale_ms.
-            return "tracker link lost (disconnected)"
-        s = self.tracker.latest()
-        if s is None:
-            return "no tracker sample yet"
-        if not s.status.usable:
-            return f"tracker status {s.status!r}"
-        age_ms = (now - s.t_rx_mono_s) * 1000.0
-        if age_ms > self.cfg.limits.tracker_stale_ms:
-            return f"tracker sample is stale ({age_ms:.1f} ms old)"
-        return None
-
-    def _on_sample(self, s: TrackerSample) -> None:
-        """Every tracker sample (1 kHz) into the estimator, in the base frame of the tool.
-
-        Runs in the tracker's data callback, not in the RSI cycle, so the cycle only pays for one
-        prediction.  Unusable samples (beam broken, not ready, 6D invalid) are not fed: the
-        estimate must never drift toward a pose the tracker does not vouch for.
-        """
-        if self.estimator is None or not s.status.usable:
-            return
-        self._pending.append(s)
-        if len(self._pending) > 32:  # no robot packets for a while: nobody to defer to
-            self.after_reply()
+        return self.pose_source.blocker(now)
 
     def after_reply(self) -> None:
-        """Feed the samples that arrived since the last cycle into the estimator.
+        """The reply has gone out: the tool-pose source does its deferred work now."""
+        self.pose_source.after_reply()
 
-        Called right after a reply has gone out, when the next robot packet is a cycle away, so
-        the filter's work (~60 µs a sample with filterpy) never sits between a packet and its
-        answer.  The next cycle's prediction extrapolates from these samples to its own time.
-        """
-        pending = self._pending
-        while pending:
-            self._update_estimator(pending.pop(0))
+    @property
+    def tracker(self) -> Tracker | None:
+        return self.pose_source.tracker
 
-    def _update_estimator(self, s: TrackerSample) -> None:
-        est = self.estimator
-        assert est is not None
-        T = np.eye(4)
-        T[:3, :3] = quat_wxyz_to_rot(s.quat_wxyz)
-        T[:3, 3] = s.position_mm
-        T_base_tool = self.T_base_tracker @ T @ self.T_probe_tool
-        # Samples arrive in TCP bursts that share one receive time, so time them by the tracker's
-        # own clock, mapped onto ours by the smallest observed (arrival − stamp): that offset is
-        # the transport latency floor, and it may drift slowly (the 1 µs/sample allowance).
-        off = s.t_rx_mono_s - s.t_tracker_s
-        self._clock_offset_s = off if off < self._clock_offset_s + 1e-6 else self._clock_offset_s + 1e-6
-        t_s = s.t_tracker_s + self._clock_offset_s
-        est.update(t_s, T_base_tool[:3, 3], rot_to_quat_wxyz(T_base_tool[:3, :3]))
-
-    def measure(self, s: TrackerSample) -> np.ndarray:
-        """Tool pose in the base frame from one probe sample (cached per sample)."""
-        if self._meas_cache is not None and self._meas_cache[0] == s.seq:
-            return self._meas_cache[1]
-        T = np.eye(4)
-        T[:3, :3] = quat_wxyz_to_rot(s.quat_wxyz)
-        T[:3, 3] = s.position_mm
-        pose = matrix_to_pose(self.T_base_tracker @ T @ self.T_probe_tool)
-        self._meas_cache = (s.seq, pose)
-        return pose
+    @property
+    def estimator(self) -> PoseEstimator | None:
+        return self.pose_source.estimator
 
     # ----- the cycle -----
 
@@ -437,17 +370,8 @@ class Controller:
         if self._session_cycles == MIN_SESSION_CYCLES:
             self._check_session()
         self._rsol = np.array(pkt.rsol) if pkt.rsol is not None else None
-        sample = self.tracker.latest() if self.tracker is not None else None
-        meas: np.ndarray | None = None
-        if sample is not None and sample.status.usable:
-            est = self.estimator
-            if est is None:
-                meas = self.measure(sample)
-            elif est.initialised and now - est.t_last_s <= self._stale_s:
-                # An estimate that has seen no sample for longer than the staleness limit (the
-                # first cycle after a re-lock: this cycle's samples are fed after the reply) would
-                # extrapolate the pose from before the loss: no measurement this cycle instead.
-                meas = est.predict_pose(now + self._lead_s)
+        sample = self.pose_source.latest()
+        meas = self.pose_source.tool_pose(sample, now)
         if self.state is State.HOLD and self._hold_for_tracker and self.cfg.control.auto_resume:
             self._maybe_auto_resume(now)
         delta = np.zeros(6)

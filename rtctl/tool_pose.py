@@ -1,0 +1,127 @@
+"""Where the tool is, in the robot base frame, from the laser tracker (one job of the cycle).
+
+The tracker measures the probe (T-Mac) in its own frame; the tool is ::
+
+    T_base_tool = T_base_tracker · T_tracker_probe(sample) · T_probe_tool
+
+with the two fixed frames from ``[frames]`` (``rtctl calibrate``).  With the estimator on
+(``control.estimator``) every usable sample feeds a constant-velocity Kalman filter and the cycle
+takes its prediction for the moment the correction takes effect (``estimator_lead_ms`` ahead);
+without it, the newest sample as measured.  :meth:`ToolPoseSource.blocker` says why the tracker
+may not steer the robot now (no link, no sample, an unusable or stale one), in words for the
+operator; the controller acts on *whether* it says something, never on what.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rtctl.config import Config
+from rtctl.drivers.tracker import Tracker, TrackerSample
+from rtctl.estimation import PoseEstimator
+from rtctl.geometry import invert, matrix_to_pose, pose_to_matrix, quat_wxyz_to_rot, rot_to_quat_wxyz
+
+
+class ToolPoseSource:
+    """The tracker, the cell's frames and the estimator, behind one question per cycle:
+    :meth:`tool_pose` (and :meth:`blocker` for whether it may be used)."""
+
+    def __init__(self, config: Config, tracker: Tracker | None) -> None:
+        self.tracker = tracker
+        self.T_base_tracker = pose_to_matrix(config.frames.T_base_tracker)
+        self.T_probe_tool = invert(pose_to_matrix(config.frames.T_tool_probe))
+        self.stale_ms = config.limits.tracker_stale_ms
+        self._stale_s = self.stale_ms / 1000.0
+        self._lead_s = config.control.estimator_lead_ms / 1000.0
+        self._meas_cache: tuple[int, np.ndarray] | None = None
+        self._clock_offset_s = float("inf")  # tracker clock → monotonic, see _update_estimator
+        self._pending: list[TrackerSample] = []  # samples waiting for after_reply()
+        self.estimator: PoseEstimator | None = None
+        if config.control.estimator and tracker is not None:
+            self.estimator = PoseEstimator(config.estimator)
+            tracker.on_sample = self._on_sample
+
+    def latest(self) -> TrackerSample | None:
+        return self.tracker.latest() if self.tracker is not None else None
+
+    def tool_pose(self, sample: TrackerSample | None, now: float) -> np.ndarray | None:
+        """This cycle's tool pose (x, y, z mm, a, b, c deg; base frame), or None: no usable sample."""
+        if sample is None or not sample.status.usable:
+            return None
+        est = self.estimator
+        if est is None:
+            return self.measure(sample)
+        if est.initialised and now - est.t_last_s <= self._stale_s:
+            # An estimate that has seen no sample for longer than the staleness limit (the first
+            # cycle after a re-lock: this cycle's samples are fed after the reply) would
+            # extrapolate the pose from before the loss: no measurement this cycle instead.
+            return est.predict_pose(now + self._lead_s)
+        return None
+
+    def blocker(self, now: float) -> str | None:
+        """Why the tracker may not steer the robot now, or None."""
+        if self.tracker is None:
+            return "no tracker configured (use --dry-run to stream without feedback)"
+        if not self.tracker.connected:
+            # A lost link is known at once; waiting for the last sample to go stale would let
+            # the cut run blind for up to limits.tracker_stale_ms.
+            return "tracker link lost (disconnected)"
+        s = self.tracker.latest()
+        if s is None:
+            return "no tracker sample yet"
+        if not s.status.usable:
+            return f"tracker status {s.status!r}"
+        age_ms = (now - s.t_rx_mono_s) * 1000.0
+        if age_ms > self.stale_ms:
+            return f"tracker sample is stale ({age_ms:.1f} ms old)"
+        return None
+
+    def _on_sample(self, s: TrackerSample) -> None:
+        """Every tracker sample (1 kHz) into the estimator, in the base frame of the tool.
+
+        Runs in the tracker's data callback, not in the RSI cycle, so the cycle only pays for one
+        prediction.  Unusable samples (beam broken, not ready, 6D invalid) are not fed: the
+        estimate must never drift toward a pose the tracker does not vouch for.
+        """
+        if self.estimator is None or not s.status.usable:
+            return
+        self._pending.append(s)
+        if len(self._pending) > 32:  # no robot packets for a while: nobody to defer to
+            self.after_reply()
+
+    def after_reply(self) -> None:
+        """Feed the samples that arrived since the last cycle into the estimator.
+
+        Called right after a reply has gone out, when the next robot packet is a cycle away, so
+        the filter's work (~60 µs a sample with filterpy) never sits between a packet and its
+        answer.  The next cycle's prediction extrapolates from these samples to its own time.
+        """
+        pending = self._pending
+        while pending:
+            self._update_estimator(pending.pop(0))
+
+    def _update_estimator(self, s: TrackerSample) -> None:
+        est = self.estimator
+        assert est is not None
+        T = np.eye(4)
+        T[:3, :3] = quat_wxyz_to_rot(s.quat_wxyz)
+        T[:3, 3] = s.position_mm
+        T_base_tool = self.T_base_tracker @ T @ self.T_probe_tool
+        # Samples arrive in TCP bursts that share one receive time, so time them by the tracker's
+        # own clock, mapped onto ours by the smallest observed (arrival − stamp): that offset is
+        # the transport latency floor, and it may drift slowly (the 1 µs/sample allowance).
+        off = s.t_rx_mono_s - s.t_tracker_s
+        self._clock_offset_s = off if off < self._clock_offset_s + 1e-6 else self._clock_offset_s + 1e-6
+        t_s = s.t_tracker_s + self._clock_offset_s
+        est.update(t_s, T_base_tool[:3, 3], rot_to_quat_wxyz(T_base_tool[:3, :3]))
+
+    def measure(self, s: TrackerSample) -> np.ndarray:
+        """Tool pose in the base frame from one probe sample (cached per sample)."""
+        if self._meas_cache is not None and self._meas_cache[0] == s.seq:
+            return self._meas_cache[1]
+        T = np.eye(4)
+        T[:3, :3] = quat_wxyz_to_rot(s.quat_wxyz)
+        T[:3, 3] = s.position_mm
+        pose = matrix_to_pose(self.T_base_tracker @ T @ self.T_probe_tool)
+        self._meas_cache = (s.seq, pose)
+        return pose

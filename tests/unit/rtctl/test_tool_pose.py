@@ -1,0 +1,95 @@
+"""The tool-pose source (rtctl/tool_pose.py): frames, estimator and tracker health, on their own."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from rtctl.config import Config
+from rtctl.drivers.tracker import Tracker, TrackerSample, TrackerStatus
+from rtctl.geometry import invert, matrix_to_pose, pose_to_matrix, rot_to_quat_wxyz
+from rtctl.tool_pose import ToolPoseSource
+
+T_BASE_TRACKER = (2500.0, -300.0, 50.0, 90.0, 0.0, 0.0)
+T_TOOL_PROBE = (0.0, 40.0, 120.0, 0.0, 0.0, 0.0)
+PROBE = np.array([1000.0, 200.0, 800.0, 10.0, 5.0, 170.0])  # in the tracker frame
+
+
+class Fake(Tracker):
+    def __init__(self) -> None:
+        super().__init__()
+        self.connected = True
+
+    async def _open(self) -> None: ...
+    async def _close(self) -> None: ...
+
+    def put(self, t_s: float, pose: np.ndarray = PROBE, status: TrackerStatus = TrackerStatus.OK) -> None:
+        T = pose_to_matrix(pose)
+        q = rot_to_quat_wxyz(T[:3, :3])
+        seq = self._latest.seq + 1 if self._latest else 0
+        pos = (float(T[0, 3]), float(T[1, 3]), float(T[2, 3]))
+        self._publish(TrackerSample(seq, t_s, t_s, pos, (q[0], q[1], q[2], q[3]), status))
+
+
+def source(estimator: bool) -> tuple[ToolPoseSource, Fake]:
+    cfg = Config()
+    cfg = replace(
+        cfg,
+        frames=replace(cfg.frames, T_base_tracker=T_BASE_TRACKER, T_tool_probe=T_TOOL_PROBE),
+        control=replace(cfg.control, estimator=estimator),
+    )
+    tracker = Fake()
+    return ToolPoseSource(cfg, tracker), tracker
+
+
+def test_the_tool_is_the_probe_carried_through_the_cells_frames() -> None:
+    src, tracker = source(estimator=False)
+    tracker.put(10.0)
+    want = matrix_to_pose(
+        pose_to_matrix(T_BASE_TRACKER) @ pose_to_matrix(PROBE) @ invert(pose_to_matrix(T_TOOL_PROBE))
+    )
+    got = src.tool_pose(src.latest(), 10.0)
+    assert got is not None and np.allclose(got, want, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("status", "says"),
+    [
+        (TrackerStatus.BEAM_BROKEN, "tracker status"),
+        (TrackerStatus.NOT_READY, "tracker status"),
+        (TrackerStatus.INVALID_6D, "tracker status"),
+    ],
+)
+def test_an_unusable_sample_is_no_pose_and_says_why(status: TrackerStatus, says: str) -> None:
+    src, tracker = source(estimator=False)
+    tracker.put(10.0, status=status)
+    assert src.tool_pose(src.latest(), 10.0) is None
+    assert (src.blocker(10.0) or "").startswith(says)
+
+
+def test_a_sample_past_the_staleness_limit_blocks_and_a_lost_link_blocks_at_once() -> None:
+    src, tracker = source(estimator=False)
+    assert src.blocker(0.0) == "no tracker sample yet"
+    tracker.put(10.0)
+    assert src.blocker(10.019) is None
+    assert "stale (21.0 ms old)" in (src.blocker(10.021) or "")
+    tracker.connected = False
+    assert src.blocker(10.0) == "tracker link lost (disconnected)"
+
+
+def test_samples_reach_the_estimator_only_after_the_reply_and_never_unusable_ones() -> None:
+    src, tracker = source(estimator=True)
+    est = src.estimator
+    assert est is not None
+    for k in range(5):
+        tracker.put(10.0 + 0.001 * k)
+    assert est.accepted == 0  # the cycle has not answered yet: nothing fed in between
+    src.after_reply()
+    assert est.accepted == 5
+    tracker.put(10.006, status=TrackerStatus.BEAM_BROKEN)
+    src.after_reply()
+    assert est.accepted == 5 and est.rejected == 0  # never fed, not even as a rejection
+    pose = src.tool_pose(src.latest(), 10.006)
+    assert pose is None  # the newest sample is unusable: no pose this cycle
