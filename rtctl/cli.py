@@ -42,7 +42,10 @@ def _run(args: argparse.Namespace) -> int:
         max_seconds=args.max_seconds,
         exit_when_done=args.exit_when_done,
     )
-    return asyncio.run(daemon.run())
+    from rtctl.logsetup import queued_logging
+
+    with queued_logging():  # the cycle never waits on a log write
+        return asyncio.run(daemon.run())
 
 
 def _api(args: argparse.Namespace) -> int:
@@ -83,7 +86,8 @@ def _sim(args: argparse.Namespace) -> int:
 
 
 def _summarize(args: argparse.Namespace) -> int:
-    from rtctl.summary import load_recording, summarize
+    from rtctl.recording import load_recording
+    from rtctl.summary import summarize
 
     print(json.dumps(summarize(load_recording(args.file)), indent=2))
     return 0
