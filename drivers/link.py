@@ -68,10 +68,6 @@ class OutageLog:
         self._log, self.what = logger, what
         self._down = False
 
-    @property
-    def down_now(self) -> bool:
-        return self._down
-
     def down(self, reason: object) -> None:
         if not self._down:
             self._down = True

@@ -93,12 +93,6 @@ def _summarize(args: argparse.Namespace) -> int:
     return 0
 
 
-def _demo(args: argparse.Namespace) -> int:
-    from rtctl.demo import run_demo
-
-    return run_demo(args)
-
-
 def _bench(args: argparse.Namespace) -> int:
     return int(_module(f"rtctl.bench.{args.what}", f"bench {args.what}").run(args))
 
@@ -106,11 +100,12 @@ def _bench(args: argparse.Namespace) -> int:
 # Subcommands whose arguments live in their own modules, with their help.  Only the module of the
 # command being run is imported: the planner, the FE stack and the TUI cost ~2 s of imports, paid
 # by every `rtctl run` and `rtctl sim` start (a service restart, every emulator) when eager.
-ELSEWHERE = {
-    "demo": ("rtctl.demo", "run the example cut on the simulated cell"),
-    "plan": ("rtctl.compensation.cli", "offline compensation planner (thesis ch. 3-4)"),
-    "calibrate": ("rtctl.calibration_cli", "fit the tracker and probe frames from measured pairs"),
-    "tui": ("rtctl.tui.app", "operator console"),
+# Each: (module, its entry point, help); the planner registers its own subcommands instead.
+ELSEWHERE: dict[str, tuple[str, str | None, str]] = {
+    "demo": ("rtctl.demo", "run_demo", "run the example cut on the simulated cell"),
+    "plan": ("rtctl.compensation.cli", None, "offline compensation planner (thesis ch. 3-4)"),
+    "calibrate": ("rtctl.calibration_cli", "run", "fit the tracker and probe frames from measured pairs"),
+    "tui": ("rtctl.tui.app", "run", "operator console"),
 }
 BENCHES = ("cycle", "plan", "estimator", "telemetry", "soak")
 
@@ -176,17 +171,17 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
             _module(f"rtctl.bench.{what}", f"bench {what}").add_arguments(bp)
         bp.set_defaults(fn=_bench)
 
-    for cmd, (modname, help_text) in ELSEWHERE.items():
+    for cmd, (modname, entry, help_text) in ELSEWHERE.items():
         if cmd != wanted:
             sub.add_parser(cmd, help=help_text)
             continue
         mod = _module(modname, cmd)
-        if hasattr(mod, "add_subcommands"):  # plan: its own subcommands
+        if entry is None:
             mod.add_subcommands(sub)
         else:
             cp = sub.add_parser(cmd, help=help_text)
             mod.add_arguments(cp)
-            cp.set_defaults(fn=_demo if cmd == "demo" else mod.run)
+            cp.set_defaults(fn=getattr(mod, entry))
     return p
 
 

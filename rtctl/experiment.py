@@ -519,9 +519,9 @@ def _twin_wall_built(t: float, material: str, cache: Path) -> Iterator[None]:
     if grid_file(t, material, cache).exists():
         yield
         return
-    with tempfile.TemporaryFile("w+") as log:  # a file, not a pipe: a full pipe would stall it
+    with tempfile.TemporaryFile("w+") as stderr:  # a file, not a pipe: a full pipe would stall it
         argv = [sys.executable, "-m", "rtctl.sim.twin_grid", f"{t:g}", material, str(cache)]
-        worker = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=log, text=True)
+        worker = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=stderr, text=True)
         try:
             yield
         except BaseException:  # the planner failed: do not wait for the wall
@@ -530,8 +530,8 @@ def _twin_wall_built(t: float, material: str, cache: Path) -> Iterator[None]:
             raise
         code = worker.wait()
         if code != 0:
-            log.seek(0)
-            tail = log.read()[-2000:].strip()
+            stderr.seek(0)
+            tail = stderr.read()[-2000:].strip()
             raise RtctlError(f"building the twin's {t:g} mm wall failed (exit {code}): {tail}")
 
 

@@ -41,14 +41,14 @@ def test_help_lists_every_command_with_its_help(capsys: pytest.CaptureFixture[st
         cli.main(["--help"])
     assert exc.value.code == 0
     out = capsys.readouterr().out
-    for cmd, (_mod, help_text) in cli.ELSEWHERE.items():
+    for cmd, (_mod, _entry, help_text) in cli.ELSEWHERE.items():
         assert cmd in out and help_text in out
 
 
 def test_a_command_whose_module_cannot_load_says_so_in_one_line(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setitem(cli.ELSEWHERE, "tui", ("rtctl.no_such_module", "operator console"))
+    monkeypatch.setitem(cli.ELSEWHERE, "tui", ("rtctl.no_such_module", "run", "operator console"))
     assert cli.main(["tui"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("rtctl: error: rtctl tui: cannot load rtctl.no_such_module") and "\n" not in err
