@@ -91,7 +91,6 @@ class Controller:
         self.clock = clock
         self._record = record
         self.pose_source = ToolPoseSource(config, tracker)
-        self._stale_s = config.limits.tracker_stale_ms / 1000.0
         self.dt_s = config.rsi.cycle_ms / 1000.0
         c, lim = config.control, config.limits
         self.pid = PosePid(
@@ -533,9 +532,8 @@ class Controller:
         """Configured auto-resume after a tracker re-lock: only once the estimate has settled."""
         if self._tracker_blocker(now) is not None:
             return
-        est = self.estimator
-        if est is not None and (not est.settled or now - est.t_last_s > self._stale_s):
-            return  # settled on samples from before the loss is not settled
+        if not self.pose_source.settled(now):
+            return
         for check in (*self.hold_checks, *self.retract_checks):  # never resume into a spindle fault
             if check():
                 return

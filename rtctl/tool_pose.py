@@ -58,6 +58,13 @@ class ToolPoseSource:
             return est.predict_pose(now + self._lead_s)
         return None
 
+    def settled(self, now: float) -> bool:
+        """The estimate has settled on fresh samples (always, without an estimator): what an
+        automatic resume after a tracker loss waits for.  Settled on samples from before the loss
+        is not settled."""
+        est = self.estimator
+        return est is None or (est.settled and now - est.t_last_s <= self._stale_s)
+
     def blocker(self, now: float) -> str | None:
         """Why the tracker may not steer the robot now, or None."""
         if self.tracker is None:

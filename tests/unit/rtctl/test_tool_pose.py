@@ -93,3 +93,15 @@ def test_samples_reach_the_estimator_only_after_the_reply_and_never_unusable_one
     assert est.accepted == 5 and est.rejected == 0  # never fed, not even as a rejection
     pose = src.tool_pose(src.latest(), 10.006)
     assert pose is None  # the newest sample is unusable: no pose this cycle
+
+
+def test_settled_means_settled_on_fresh_samples() -> None:
+    src, tracker = source(estimator=True)
+    assert not src.settled(10.0)  # nothing yet
+    for k in range(200):  # 0.2 s of a still probe at 1 kHz
+        tracker.put(10.0 + 0.001 * k)
+        src.after_reply()
+    t_last = 10.0 + 0.199
+    assert src.settled(t_last + 0.019)
+    assert not src.settled(t_last + 0.021)  # settled before the samples stopped is not settled
+    assert source(estimator=False)[0].settled(0.0)  # no estimator: nothing to wait for
