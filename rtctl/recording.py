@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -111,9 +112,9 @@ def parse_header(lines: Sequence[str], source: str) -> tuple[str, ...]:
     return names
 
 
-def read_header(f: object, source: str) -> tuple[str, ...]:
+def read_header(f: TextIO, source: str) -> tuple[str, ...]:
     """Read and check the two header lines of an open recording; the column names."""
-    first = [f.readline().rstrip("\n"), f.readline()]  # type: ignore[attr-defined]
+    first = [f.readline().rstrip("\n"), f.readline()]
     if not first[1].endswith("\n"):
         first.pop()  # the file ends inside its header
     return parse_header([line.rstrip("\n") for line in first], source)
