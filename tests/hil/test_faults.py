@@ -35,6 +35,7 @@ import numpy as np
 import pytest
 
 from rtctl.config import LimitsConfig
+from rtctl.control import RSI_RESTART_GAP_MS
 from rtctl.recording import load_recording
 from rtctl.testing.mosquitto import Mosquitto
 from rtctl.testing.procs import DaemonProcess, free_port
@@ -519,7 +520,17 @@ def test_late_burst_then_tracker_loss_with_every_production_limit(rtctl_cell: An
     final = daemon.status()
     assert_never_jumps(commanded(cell))
     daemon.stop()
-    cols = check_recording(daemon.recording(), final["link"]["received"], final["link"]["malformed"])
+    # With the robot's real Timeout (100 cycles, 0.4 s) a robot that was switched on before the
+    # daemon came up may time out on the daemon's first, cold replies and call RSI_ON again, as a
+    # KRC does: a new session (an IPOC step of over a second) before the path starts.  Not a lost
+    # packet; inside the run there must be none.
+    rec = load_recording(daemon.recording())
+    steps = np.diff(rec["ipoc"][: int(np.argmax(rec["state"] == "running")) + 1])
+    restarts = steps[steps != CYCLE_MS]
+    assert np.all(restarts > RSI_RESTART_GAP_MS), restarts  # new sessions, not lost packets
+    cols = check_recording(
+        daemon.recording(), final["link"]["received"], final["link"]["malformed"], gaps=len(restarts)
+    )
     assert_sent_steps_bounded(cols)
     # Held from the first cycle that saw a sample older than 20 ms: its correction and all after it 0.
     started = int(np.argmax(cols["state"] == "running"))
@@ -532,5 +543,6 @@ def test_late_burst_then_tracker_loss_with_every_production_limit(rtctl_cell: An
     assert robot["rsi_timeouts"] == 0, robot
     print(
         f"production limits: late burst {robot['late_sent_missed']}/50 missed, held at a sample"
-        f" {age_us[first] / 1000:.1f} ms old, {robot['late_replies']} late replies in the run"
+        f" {age_us[first] / 1000:.1f} ms old, {robot['late_replies']} late replies in the run,"
+        f" {len(restarts)} robot RSI restarts before the path"
     )
