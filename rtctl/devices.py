@@ -1,8 +1,8 @@
 """Pick device backends from the typed config (python-can style registry).
 
 The daemon holds each device by its interface (:class:`Tracker`, :class:`Spindle`); which backend
-sits behind it is the config's business and this module's, and each backend's module is imported
-only when it is the one configured.
+sits behind it is the config's business and this module's.  (Every backend's module is loaded
+anyway: each owns its config section, which ``rtctl.config`` imports.)
 """
 
 from __future__ import annotations
