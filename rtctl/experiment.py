@@ -192,10 +192,11 @@ class _Session:
         f = self.work / f"{self.n:02d}-{label.replace(' ', '')}.path"
         save_path(path, f)
         t0 = time.monotonic()
-        for cmd, extra in (("load", {"path": str(f)}), ("arm", {}), ("start", {})):
+        for cmd, extra in (("load", {"path": str(f)}), ("arm", {})):
             r = self.daemon.api(cmd, **extra)
             if not r.get("ok"):
                 raise RtctlError(f"daemon refused {cmd} for {label}: {r.get('error')}")
+        self._start(label)
         last_report = -1.0
         deadline = t0 + timeout_s
         while time.monotonic() < deadline:
@@ -230,6 +231,26 @@ class _Session:
                 )
             time.sleep(0.2)
         raise RtctlError(f"{label}: not done after {timeout_s:.0f} s")
+
+    def _start(self, label: str, timeout_s: float = 30.0) -> None:
+        """Start the armed path, again after the robot's RSI session is back if it was down.
+
+        On a busy machine the robot's RSI can time out (100 late replies in a row, the robot's
+        Timeout) between two passes; its program calls RSI_ON again a second later.  Meanwhile
+        the daemon refuses the start ("robot not connected"), as it must, and the operator presses
+        start again once the robot is back.  Any refusal while the robot is connected is final.
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            # Connected before and after a refusal: it was not the robot's RSI (its restart
+            # takes a second, never the few milliseconds between these calls).
+            _wait_connected(self.daemon, timeout_s=max(1.0, deadline - time.monotonic()))
+            r = self.daemon.api("start")
+            if r.get("ok"):
+                return
+            if self.daemon.api("status")["robot_connected"] or time.monotonic() > deadline:
+                raise RtctlError(f"daemon refused start for {label}: {r.get('error')}")
+            self.cfg.progress(f"    {label}: start refused ({r.get('error')}); again once the robot is back")
 
     def part(self, action: str, name: str = "default") -> dict[str, Any]:
         r = self.cell.request("part", action=action, name=name)

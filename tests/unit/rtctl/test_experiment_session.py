@@ -1,0 +1,62 @@
+"""How the experiment starts a pass through the daemon's API (rtctl.experiment._Session).
+
+The daemon is a script of API replies here: what is checked is the harness's answer to them, the
+daemon's own refusals are tested in tests/unit/rtctl/test_production_limits.py and the HIL tests.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from rtctl.errors import RtctlError
+from rtctl.experiment import ExperimentConfig, _Session
+
+NOT_CONNECTED = {"ok": False, "error": "refused to start: robot not connected (no RSI packets)"}
+
+
+class ScriptedDaemon:
+    """Answers ``start`` from a list; ``status`` says whether the robot is connected, from a list."""
+
+    def __init__(self, starts: list[dict[str, Any]], connected: list[bool]) -> None:
+        self.starts, self.connected = starts, connected
+        self.calls: list[str] = []
+
+    def api(self, cmd: str, **_args: Any) -> dict[str, Any]:
+        self.calls.append(cmd)
+        if cmd == "start":
+            return self.starts.pop(0)
+        if cmd == "status":
+            up = self.connected.pop(0) if len(self.connected) > 1 else self.connected[0]
+            return {"robot_connected": up, "tracker": {"connected": True}}
+        return {"ok": True}
+
+
+def _session(daemon: ScriptedDaemon, tmp_path: Path, said: list[str]) -> _Session:
+    cfg = ExperimentConfig(workdir=tmp_path, progress=said.append)
+    return _Session(cfg, cell=None, daemon=daemon, work=tmp_path)  # type: ignore[arg-type]
+
+
+def test_a_start_refused_while_the_robot_restarts_rsi_is_tried_again_when_it_is_back(tmp_path: Path) -> None:
+    # connected before the first start; down right after its refusal; down, down, back.
+    d = ScriptedDaemon([NOT_CONNECTED, {"ok": True}], connected=[True, False, False, False, True])
+    said: list[str] = []
+    _session(d, tmp_path, said)._start("planing")
+    assert d.calls.count("start") == 2
+    assert len(said) == 1 and "planing: start refused (refused to start: robot not connected" in said[0]
+
+
+def test_a_refusal_with_the_robot_connected_is_final_and_named(tmp_path: Path) -> None:
+    refused = {"ok": False, "error": "refused to start: spindle not at speed"}
+    d = ScriptedDaemon([refused, {"ok": True}], connected=[True])
+    with pytest.raises(RtctlError, match="refused start for cut: refused to start: spindle not at speed"):
+        _session(d, tmp_path, [])._start("cut")
+    assert d.calls.count("start") == 1
+
+
+def test_a_robot_that_never_comes_back_ends_the_pass_within_the_bound(tmp_path: Path) -> None:
+    d = ScriptedDaemon([NOT_CONNECTED] * 5, connected=[True, False])
+    with pytest.raises(RtctlError, match="did not connect"):
+        _session(d, tmp_path, [])._start("planing", timeout_s=0.3)
