@@ -14,14 +14,14 @@ limited in total and a breach is a fault.  Anything but RUNNING sends "stay wher
 
 The cycle is synchronous and allocation-light; it never awaits or touches the disk, and its few
 log lines (alarms) only queue a record (rtctl/logsetup.py).  The recorder and telemetry get a
-tuple appended to an in-memory queue.  Where the tool is comes from :mod:`rtctl.tool_pose`.
+tuple appended to an in-memory queue.  Where the tool is comes from :mod:`rtctl.tool_pose`; the
+robot's session (new RSI_ON, its cycle, the total C it has applied) from :mod:`rtctl.rsi_session`.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -37,6 +37,7 @@ from rtctl.geometry import wrap_deg
 from rtctl.path import ToolPath
 from rtctl.pid import PosePid
 from rtctl.robot.model import RobotModel
+from rtctl.rsi_session import RsiSession
 from rtctl.safety import Phase, State, next_state
 from rtctl.tool_pose import ToolPoseSource
 from rtctl.trajectory import Trajectory
@@ -44,12 +45,6 @@ from rtctl.trajectory import Trajectory
 log = logging.getLogger(__name__)
 
 _NAN6 = (float("nan"),) * 6
-# A packet more than this far from the last IPOC (or going backwards) means RSI was restarted.
-RSI_RESTART_GAP_MS = 1000
-# Motion starts only once the robot's RSI session has run this many cycles: a session seen for a
-# packet or two may be one the robot is about to time out (it kept calling RSI_ON while nobody
-# answered), and a path started on it would fault on the robot's next RSI_ON.
-MIN_SESSION_CYCLES = 25
 
 
 def _wrap180(angles_deg: np.ndarray) -> np.ndarray:
@@ -69,11 +64,7 @@ class Alarm:
 @dataclass
 class CycleStats:
     cycles: int = 0
-    bad_packets: int = 0
-    rsi_restarts: int = 0
-    last_rx_mono_s: float = 0.0
     err_norm_mm: float = float("nan")
-    last_robot_delay: int = 0
     phase_cycles: dict[str, int] = field(default_factory=dict)
 
 
@@ -114,29 +105,19 @@ class Controller:
         self.retract_checks: list[Callable[[], str | None]] = []
         self._retract: Iterator[tuple[float, float, float]] | None = None
         self.retracted = False
-        self.p0: np.ndarray | None = None  # robot pose at RSI_ON (RIst of the first packet)
-        self.total = np.zeros(6)  # accumulated correction C
+        self._joint = config.rsi.correction == "joint"
+        self.rsi = RsiSession(config.rsi.cycle_ms, cartesian=not self._joint)
         self.sp_prev = np.zeros(6)
         self.sp = np.full(6, np.nan)
         self._traj: Trajectory | None = None
         self._t_phase_s = 0.0
         self._settled_s = 0.0
         self._settle_err = np.full(3, 1.0)
-        self._last_ipoc: int | None = None
-        self._session_cycles = 0  # packets since the robot's RSI_ON (the last connect)
-        # Smallest IPOC step of the session: the robot's cycle in ms (a lost packet only makes a
-        # step larger).  The one robot-side RSI setting its packets reveal; see _check_session.
-        self._min_ipoc_step: int | None = None
-        # Increments sent, newest last: a late reply's increment is never applied by the robot (it
-        # says so by raising <Delay>), so it is taken back out of C (_forget_lost), in either mode.
-        self._sent: deque[np.ndarray] = deque(maxlen=32)
         self.progress = 0.0  # fraction of the cut done
         self._hold_for_tracker = False
         self.robot_model: RobotModel | None = None
         if config.robot.model != "none":
             self.robot_model = RobotModel(tool_pose=config.robot.tool_pose)
-        self._joint = config.rsi.correction == "joint"
-        self.total_joint_deg = np.zeros(6)  # accumulated joint correction (joint mode)
         self.last_q_deg: tuple[float, ...] | None = None  # ASPos (or AIPos) of the last packet
         self._rsol: np.ndarray | None = None
         self.interlock_cfg: Any = None  # InterlockConfig when a spindle is configured (retract plan)
@@ -189,7 +170,7 @@ class Controller:
         if self.path is None:
             return "no path loaded"
         now = self.clock()
-        reason = self._robot_blocker(now)
+        reason = self.rsi.blocker(now)
         if reason:
             return reason
         assert self.p0 is not None  # connected: the start pose is known
@@ -260,55 +241,37 @@ class Controller:
         del self.alarms[:-50]  # keep the newest 50
         log.warning("alarm %s: %s", code, message)
 
-    # ----- measurement -----
+    # ----- the robot's session -----
+
+    @property
+    def p0(self) -> np.ndarray | None:
+        """The robot's pose at RSI_ON (RIst of the session's first packet)."""
+        return self.rsi.p0
+
+    @property
+    def total(self) -> np.ndarray:
+        """The accumulated Cartesian correction C the robot has applied."""
+        return self.rsi.total
+
+    @total.setter
+    def total(self, value: np.ndarray) -> None:
+        self.rsi.total = value
+
+    @property
+    def total_joint_deg(self) -> np.ndarray:
+        return self.rsi.total_joint_deg
 
     @property
     def _cartesian(self) -> bool:
         return not self._joint
 
-    def _forget_lost(self, n_late: int) -> None:
-        """The robot counted ``n_late`` more late replies: their increments never moved it.
-
-        True in both modes with the right HOLDON: ``#RELATIVE`` + HOLDON=0 adds nothing for a
-        missed reply, ``#ABSOLUTE`` + HOLDON=1 keeps the last total it got.  C then stays what
-        the robot has, and the next reply's total is one limited step from it, not a catch-up
-        jump of every step the robot missed.
-        """
-        if not self._cartesian:
-            return
-        for _ in range(min(max(n_late, 0), len(self._sent))):
-            self.total -= self._sent.pop()
-
     def robot_connected(self, now: float) -> bool:
         """Packets are arriving on an RSI session steady enough for motion to start."""
-        return self._robot_blocker(now) is None
-
-    def _robot_blocker(self, now: float) -> str | None:
-        if self.p0 is None or now - self.stats.last_rx_mono_s > 0.2:
-            return "robot not connected (no RSI packets)"
-        if self._session_cycles < MIN_SESSION_CYCLES:
-            n = self._session_cycles
-            return f"robot's RSI session not steady yet ({n} of {MIN_SESSION_CYCLES} cycles)"
-        return self._cycle_mismatch()
-
-    def _cycle_mismatch(self) -> str | None:
-        """The robot's cycle (from its IPOC steps) against ``rsi.cycle_ms``, or None if they agree.
-
-        Of the robot's RSI settings only the cycle shows in its packets (IPOC is a millisecond
-        stamp).  ``#RELATIVE``/``#ABSOLUTE`` and HOLDON do not: nothing in ``<Rob>`` tells them.
-        """
-        step, want = self._min_ipoc_step, self.cfg.rsi.cycle_ms
-        if step is None or step == want:
-            return None
-        return (
-            f"the robot's IPOC advances by {step} ms a packet but rsi.cycle_ms = {want}: "
-            f"RSI_ON's cycle (#IPO_FAST 4 ms, #IPO 12 ms) and the daemon disagree, the path "
-            f"would run {want / step:.3g}x its speed"
-        )
+        return self.rsi.blocker(now) is None
 
     def _check_session(self) -> None:
         """Once a session is steady: say at once what the robot's packets show is misconfigured."""
-        reason = self._cycle_mismatch()
+        reason = self.rsi.cycle_mismatch()
         if reason:
             self.raise_alarm("rsi_config", reason)
 
@@ -335,38 +298,24 @@ class Controller:
             return tuple(float(v) for v in (self.total_joint_deg if self._joint else self.total))
         return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
-    def _on_connect(self, pkt: RobotPacket) -> None:
+    def _on_connect(self) -> None:
+        """The robot switched RSI on (again): its corrections so far are gone."""
         if self.state in (State.RUNNING, State.HOLD):
             self.state = State.FAULT
             self.phase = Phase.NONE
             self.raise_alarm("rsi_restart", "robot restarted RSI mid-path; corrections reset")
-        self.stats.rsi_restarts += self._last_ipoc is not None
-        self._session_cycles = 0
-        self._min_ipoc_step = None
-        self._sent.clear()
-        self.p0 = np.array(pkt.rist, dtype=float) if pkt.rist is not None else None
-        self.total = np.zeros(6)
-        self.total_joint_deg = np.zeros(6)
-        self.sp_prev = self.p0.copy() if self.p0 is not None else np.zeros(6)
+        p0 = self.rsi.p0
+        self.sp_prev = p0.copy() if p0 is not None else np.zeros(6)
 
     def cycle(self, pkt: RobotPacket, t_rx_ns: int) -> tuple[float, ...]:
         """Compute this packet's correction. Never raises for a well-formed packet."""
         now = t_rx_ns / 1e9
         st = self.stats
         st.cycles += 1
-        st.last_rx_mono_s = now
-        prev_delay, st.last_robot_delay = st.last_robot_delay, pkt.delay or 0
-        last = self._last_ipoc
-        if last is None or pkt.ipoc <= last or pkt.ipoc - last > RSI_RESTART_GAP_MS:
-            self._on_connect(pkt)
-        else:
-            self._forget_lost(st.last_robot_delay - prev_delay)
-            step = pkt.ipoc - last
-            if self._min_ipoc_step is None or step < self._min_ipoc_step:
-                self._min_ipoc_step = step
-        self._last_ipoc = pkt.ipoc
-        self._session_cycles += 1
-        if self._session_cycles == MIN_SESSION_CYCLES:
+        rsi = self.rsi
+        if rsi.on_packet(pkt, now):
+            self._on_connect()
+        if rsi.just_steady:
             self._check_session()
         self._rsol = np.array(pkt.rsol) if pkt.rsol is not None else None
         sample = self.pose_source.latest()
@@ -393,9 +342,7 @@ class Controller:
         else:
             err = np.full(6, np.nan)
         st.err_norm_mm = float(np.linalg.norm(err[:3]))
-        self.total += delta
-        if self._cartesian:
-            self._sent.append(delta)
+        rsi.sent(delta)
         q = pkt.aspos if pkt.aspos is not None else pkt.aipos
         self.last_q_deg = q
         if self._joint:
@@ -403,13 +350,13 @@ class Controller:
             if np.any(delta):
                 if q is None or self.robot_model is None:
                     # Cannot convert without the joint angles: stay still and say why.
-                    self.total -= delta
+                    rsi.take_back(delta)
                     if self.state is State.RUNNING:
                         self.state = State.HOLD
                         self.raise_alarm("no_joints", "joint corrections need AIPos/ASPos in the packets")
                 else:
                     dq = self.robot_model.cartesian_to_joint_correction(q, delta)
-            self.total_joint_deg += dq
+            rsi.total_joint_deg += dq
             out_vec = self.total_joint_deg if self.cfg.rsi.mode == "absolute" else dq
         else:
             out_vec = self.total if self.cfg.rsi.mode == "absolute" else delta
@@ -423,7 +370,7 @@ class Controller:
                     0,
                     self.state.value,
                     self.phase.value,
-                    st.last_robot_delay,
+                    rsi.last_delay,
                     *(float(v) for v in self.sp),
                     *m,
                     *(float(v) for v in err),

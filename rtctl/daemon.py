@@ -158,7 +158,8 @@ class Daemon:
             "path": ctl.path.source if ctl.path else None,
             "robot_connected": ctl.robot_connected(now),  # and its RSI session steady
             "cycles": ctl.stats.cycles,
-            "robot_late_count": ctl.stats.last_robot_delay,
+            "robot_late_count": ctl.rsi.last_delay,
+            "rsi_restarts": ctl.rsi.restarts,  # robot RSI_ON calls after its first session
             "error_mm": None if ctl.stats.err_norm_mm != ctl.stats.err_norm_mm else ctl.stats.err_norm_mm,
             "correction_total": [round(float(v), 4) for v in ctl.total],
             "last_processing_us": link.counters.last_reply_ns / 1000.0,

@@ -255,7 +255,14 @@ class OperatorApp(App[int]):
         self.query_one("#error-spark", Sparkline).data = list(self.history)
         corr = s.get("correction_total")
         self._put("correction", corr, lambda: view.correction_table(corr))
-        cycle_keys = ("last_processing_us", "max_processing_us", "robot_late_count", "cycles", "link")
+        cycle_keys = (
+            "last_processing_us",
+            "max_processing_us",
+            "robot_late_count",
+            "rsi_restarts",
+            "cycles",
+            "link",
+        )
         self._put("cycle", tuple(s.get(k) for k in cycle_keys), lambda: view.cycle_table(s))
         self._put("tracker", s.get("tracker"), lambda: view.tracker_table(s.get("tracker")))
         self._put("spindle", s.get("spindle"), lambda: view.spindle_table(s.get("spindle")))

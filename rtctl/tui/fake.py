@@ -34,6 +34,7 @@ EXAMPLE_STATUS: dict[str, Any] = {
     "robot_connected": True,
     "cycles": 48211,
     "robot_late_count": 2,
+    "rsi_restarts": 0,
     "error_mm": 0.0231,
     "correction_total": [0.4123, -1.2031, 0.0512, 0.0012, -0.0031, 0.0104],
     "last_processing_us": 212.5,

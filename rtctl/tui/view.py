@@ -39,6 +39,7 @@ KNOWN_FIELDS = frozenset(
         "robot_connected",
         "cycles",
         "robot_late_count",
+        "rsi_restarts",
         "error_mm",
         "correction_total",
         "last_processing_us",
@@ -149,6 +150,9 @@ def cycle_table(status: Mapping[str, Any]) -> Table:
     g.add_row("", f"max  {fmt(status.get('max_processing_us'), '.0f', 'µs')}")
     late = num(status.get("robot_late_count"))
     g.add_row("robot late", Text(fmt(late, ".0f"), style="bold red" if late else ""))
+    restarts = num(status.get("rsi_restarts"))
+    if restarts:  # the robot switched RSI on again (its Timeout, or the operator): worth a line
+        g.add_row("RSI restarts", Text(fmt(restarts, ".0f"), style="bold yellow"))
     g.add_row("cycles", fmt(status.get("cycles"), ".0f"))
     g.add_row("rx / tx", f"{fmt(link.get('received'), '.0f')} / {fmt(link.get('replied'), '.0f')}")
     bad = {k: v for k, v in link.items() if k not in ("received", "replied") and num(v)}

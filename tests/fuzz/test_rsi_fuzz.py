@@ -19,7 +19,7 @@ from hypothesis import example, given
 from hypothesis import strategies as st
 
 from rtctl.config import Config
-from rtctl.control import MIN_SESSION_CYCLES, Controller
+from rtctl.control import Controller
 from rtctl.drivers.rsi import RsiLink, builder_for
 from rtctl.drivers.rsi_protocol import (
     CART,
@@ -32,6 +32,7 @@ from rtctl.drivers.rsi_protocol import (
 )
 from rtctl.errors import ProtocolError
 from rtctl.examples import thesis_cut_path
+from rtctl.rsi_session import MIN_SESSION_CYCLES
 from rtctl.safety import State
 
 from .strategies import WEIRD_NUMBERS, finite, mutated

@@ -35,8 +35,8 @@ import numpy as np
 import pytest
 
 from rtctl.config import LimitsConfig
-from rtctl.control import RSI_RESTART_GAP_MS
 from rtctl.recording import load_recording
+from rtctl.rsi_session import RSI_RESTART_GAP_MS
 from rtctl.testing.mosquitto import Mosquitto
 from rtctl.testing.procs import DaemonProcess, free_port
 

@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 
 from rtctl.config import Config, LimitsConfig
-from rtctl.control import MIN_SESSION_CYCLES, Controller
+from rtctl.control import Controller
 from rtctl.drivers.rsi_protocol import RobotPacket
 from rtctl.drivers.tracker import Tracker, TrackerSample, TrackerStatus
 from rtctl.errors import SafetyError
 from rtctl.examples import thesis_cut_path
 from rtctl.geometry import pose_to_matrix, rot_to_quat_wxyz
+from rtctl.rsi_session import MIN_SESSION_CYCLES
 from rtctl.safety import Phase, State
 
 START = np.array([1470.0, -25.0, 830.0, 0.0, 0.0, 180.0])

@@ -15,13 +15,14 @@ import numpy as np
 import pytest
 
 from rtctl.config import Config
-from rtctl.control import MIN_SESSION_CYCLES, Controller
+from rtctl.control import Controller
 from rtctl.drivers.rsi_protocol import RobotPacket
 from rtctl.drivers.tracker import Tracker, TrackerSample, TrackerStatus
 from rtctl.errors import SafetyError
 from rtctl.examples import thesis_cut_path
 from rtctl.geometry import pose_to_matrix, rot_to_quat_wxyz
 from rtctl.interlocks import InterlockConfig
+from rtctl.rsi_session import MIN_SESSION_CYCLES
 from rtctl.safety import Phase, State
 
 CYCLE_S = 0.004

@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 from rtctl.config import Config
-from rtctl.control import MIN_SESSION_CYCLES, Controller
+from rtctl.control import Controller
 from rtctl.drivers.rsi_protocol import RobotPacket
 from rtctl.examples import thesis_cut_path
+from rtctl.rsi_session import MIN_SESSION_CYCLES
 from rtctl.safety import Phase, State
 from rtctl.sim.krc4 import Krc4Config, Krc4Emulator
 from rtctl.sim.world import World

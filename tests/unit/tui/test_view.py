@@ -103,3 +103,9 @@ def test_start_line_depends_on_state() -> None:
     blocked = text(view.job_table({"state": "armed", "start_blocker": "no tracker sample yet"}))
     assert "blocked: no tracker sample yet" in blocked
     assert "ready" not in text(view.job_table({"state": "running", "start_blocker": None}))
+
+
+def test_rsi_restarts_show_only_once_the_robot_has_restarted_rsi() -> None:
+    assert "RSI restarts" not in text(view.cycle_table(EXAMPLE_STATUS))
+    out = text(view.cycle_table(dict(EXAMPLE_STATUS, rsi_restarts=3)))
+    assert "RSI restarts 3" in out

@@ -1,0 +1,135 @@
+"""The robot's RSI session, as its packets show it.
+
+From nothing but the packets this knows: when the robot switched RSI on (a new session: the first
+packet, an IPOC going backwards, or a jump past ``RSI_RESTART_GAP_MS``), whether the session has
+run long enough for motion to start, the robot's cycle (its smallest IPOC step), and the total
+correction C the robot has really applied.  A reply that reaches the robot too late is never
+applied; the robot says so by raising ``<Delay>``, and that increment is taken back out of C.
+
+It decides nothing about motion: the controller asks it (``blocker``) and tells it what it sent
+(``sent``).  All times are monotonic seconds, the packet's receive time.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+
+import numpy as np
+
+from rtctl.drivers.rsi_protocol import RobotPacket
+
+log = logging.getLogger(__name__)
+
+# A packet more than this far from the last IPOC (or going backwards) means RSI was restarted.
+RSI_RESTART_GAP_MS = 1000
+# Motion starts only once the robot's RSI session has run this many cycles: a session seen for a
+# packet or two may be one the robot is about to time out (it kept calling RSI_ON while nobody
+# answered), and a path started on it would fault on the robot's next RSI_ON.
+MIN_SESSION_CYCLES = 25
+# No packet for this long: the robot is not connected (50 of its 4 ms cycles).
+SILENCE_S = 0.2
+
+
+class RsiSession:
+    """IPOC, Delay and C of the robot's current RSI session."""
+
+    def __init__(self, cycle_ms: int, cartesian: bool) -> None:
+        self.cycle_ms = cycle_ms  # rsi.cycle_ms: what the robot's IPOC steps must agree with
+        # Lost increments are taken back in Cartesian mode; a joint increment is converted from
+        # a Cartesian one against the packet's joint angles, so it has no such bookkeeping.
+        self.cartesian = cartesian
+        self.p0: np.ndarray | None = None  # robot pose at RSI_ON (RIst of the session's first packet)
+        self.total = np.zeros(6)  # accumulated Cartesian correction C, mm and deg
+        self.total_joint_deg = np.zeros(6)  # accumulated joint correction (joint mode)
+        self.last_ipoc: int | None = None
+        self.cycles = 0  # packets since the robot's RSI_ON
+        # Smallest IPOC step of the session: the robot's cycle in ms (a lost packet only makes a
+        # step larger).  The one robot-side RSI setting its packets reveal; see cycle_mismatch.
+        self.min_ipoc_step: int | None = None
+        # Increments sent, newest last: a late reply's increment is never applied by the robot (it
+        # says so by raising <Delay>), so it is taken back out of C (_forget_lost), in either mode.
+        self._sent: deque[np.ndarray] = deque(maxlen=32)
+        self.restarts = 0  # sessions after the first
+        self.last_rx_mono_s = 0.0
+        self.last_delay = 0  # the robot's <Delay>: replies it got too late, this session
+
+    def on_packet(self, pkt: RobotPacket, now_s: float) -> bool:
+        """Account for one packet; True if it opened a new session (C is then zero)."""
+        self.last_rx_mono_s = now_s
+        prev_delay, self.last_delay = self.last_delay, pkt.delay or 0
+        last = self.last_ipoc
+        new = last is None or pkt.ipoc <= last or pkt.ipoc - last > RSI_RESTART_GAP_MS
+        if new:
+            self._open(pkt)
+        else:
+            assert last is not None
+            self._forget_lost(self.last_delay - prev_delay)
+            step = pkt.ipoc - last
+            if self.min_ipoc_step is None or step < self.min_ipoc_step:
+                self.min_ipoc_step = step
+        self.last_ipoc = pkt.ipoc
+        self.cycles += 1
+        return new
+
+    def _open(self, pkt: RobotPacket) -> None:
+        if self.last_ipoc is not None:
+            self.restarts += 1
+        log.info("robot switched RSI on: IPOC %d, session %d", pkt.ipoc, self.restarts + 1)
+        self.cycles = 0
+        self.min_ipoc_step = None
+        self._sent.clear()
+        self.p0 = np.array(pkt.rist, dtype=float) if pkt.rist is not None else None
+        self.total = np.zeros(6)
+        self.total_joint_deg = np.zeros(6)
+
+    def sent(self, delta: np.ndarray) -> None:
+        """This cycle's Cartesian increment went out: the robot adds it to C (if it is in time)."""
+        self.total += delta
+        if self.cartesian:
+            self._sent.append(delta)
+
+    def take_back(self, delta: np.ndarray) -> None:
+        """A joint-mode increment not sent after all (no joint angles to convert it)."""
+        self.total -= delta
+
+    def _forget_lost(self, n_late: int) -> None:
+        """The robot counted ``n_late`` more late replies: their increments never moved it.
+
+        True in both modes with the right HOLDON: ``#RELATIVE`` + HOLDON=0 adds nothing for a
+        missed reply, ``#ABSOLUTE`` + HOLDON=1 keeps the last total it got.  C then stays what
+        the robot has, and the next reply's total is one limited step from it, not a catch-up
+        jump of every step the robot missed.
+        """
+        if not self.cartesian:
+            return
+        for _ in range(min(max(n_late, 0), len(self._sent))):
+            self.total -= self._sent.pop()
+
+    @property
+    def just_steady(self) -> bool:
+        """This packet made the session steady (once a session): time to check its settings."""
+        return self.cycles == MIN_SESSION_CYCLES
+
+    def blocker(self, now_s: float) -> str | None:
+        """Why motion may not start on this session now, or None."""
+        if self.p0 is None or now_s - self.last_rx_mono_s > SILENCE_S:
+            return "robot not connected (no RSI packets)"
+        if self.cycles < MIN_SESSION_CYCLES:
+            return f"robot's RSI session not steady yet ({self.cycles} of {MIN_SESSION_CYCLES} cycles)"
+        return self.cycle_mismatch()
+
+    def cycle_mismatch(self) -> str | None:
+        """The robot's cycle (from its IPOC steps) against ``rsi.cycle_ms``, or None if they agree.
+
+        Of the robot's RSI settings only the cycle shows in its packets (IPOC is a millisecond
+        stamp).  ``#RELATIVE``/``#ABSOLUTE`` and HOLDON do not: nothing in ``<Rob>`` tells them.
+        """
+        step, want = self.min_ipoc_step, self.cycle_ms
+        if step is None or step == want:
+            return None
+        return (
+            f"the robot's IPOC advances by {step} ms a packet but rsi.cycle_ms = {want}: "
+            f"RSI_ON's cycle (#IPO_FAST 4 ms, #IPO 12 ms) and the daemon disagree, the path "
+            f"would run {want / step:.3g}x its speed"
+        )
