@@ -20,10 +20,11 @@ robot's session (new RSI_ON, its cycle, the total C it has applied) from :mod:`r
 
 from __future__ import annotations
 
+import enum
 import logging
 import time
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -34,13 +35,13 @@ from rtctl.drivers.tracker import Tracker
 from rtctl.errors import SafetyError
 from rtctl.estimation import PoseEstimator
 from rtctl.geometry import wrap_deg
+from rtctl.motion import Event, MotionSequencer
 from rtctl.path import ToolPath
 from rtctl.pid import PosePid
 from rtctl.robot.model import RobotModel
 from rtctl.rsi_session import RsiSession
 from rtctl.safety import Phase, State, next_state
 from rtctl.tool_pose import ToolPoseSource
-from rtctl.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
 
@@ -65,7 +66,17 @@ class Alarm:
 class CycleStats:
     cycles: int = 0
     err_norm_mm: float = float("nan")
-    phase_cycles: dict[str, int] = field(default_factory=dict)
+
+
+class HoldCause(enum.Enum):
+    """Why the robot is held: what may resume it follows from this, never from an alarm's text."""
+
+    OPERATOR = "operator"  # the hold command
+    TRACKER = "tracker"  # stale, blocked or not-locked tracker: auto_resume may lift it
+    CHECK = "check"  # a mid-cut check (the recorder, ...)
+    SPINDLE = "spindle"  # spindle fault or stall: the tool is (or stays) backed off, no resume
+    SETTLE = "settle"  # the error did not settle at the path's start in time
+    NO_JOINTS = "no_joints"  # joint corrections without the packet's joint angles
 
 
 class Controller:
@@ -95,7 +106,8 @@ class Controller:
             c.integral_limit_deg_s,
         )
         self.state = State.IDLE
-        self.phase = Phase.NONE
+        self.hold_cause: HoldCause | None = None  # set with every hold, read only while HOLD
+        self.motion = MotionSequencer(c, self.dt_s)
         self.path: ToolPath | None = None
         self.alarms: list[Alarm] = []
         self.stats = CycleStats()
@@ -103,18 +115,10 @@ class Controller:
         self.hold_checks: list[Callable[[], str | None]] = []  # mid-cut checks (recorder, …)
         # Mid-cut checks whose hold also backs the tool off the wall (spindle fault/stall).
         self.retract_checks: list[Callable[[], str | None]] = []
-        self._retract: Iterator[tuple[float, float, float]] | None = None
-        self.retracted = False
+        self.retracted = False  # backed off after a spindle fault: only a new start moves on
         self._joint = config.rsi.correction == "joint"
         self.rsi = RsiSession(config.rsi.cycle_ms, cartesian=not self._joint)
-        self.sp_prev = np.zeros(6)
-        self.sp = np.full(6, np.nan)
-        self._traj: Trajectory | None = None
-        self._t_phase_s = 0.0
-        self._settled_s = 0.0
-        self._settle_err = np.full(3, 1.0)
-        self.progress = 0.0  # fraction of the cut done
-        self._hold_for_tracker = False
+        self.sp_prev = np.zeros(6)  # the setpoint the last increment led to
         self.robot_model: RobotModel | None = None
         if config.robot.model != "none":
             self.robot_model = RobotModel(tool_pose=config.robot.tool_pose)
@@ -129,8 +133,7 @@ class Controller:
             raise SafetyError(f"cannot load a path while {self.state.value}; stop first")
         self.path = path
         self.state = State.IDLE
-        self.phase = Phase.NONE
-        self.progress = 0.0
+        self.motion.reset()
 
     def command(self, name: str) -> None:
         """arm / start / hold / resume / stop / ack, with their preconditions."""
@@ -149,18 +152,17 @@ class Controller:
         if name == "start":
             self._begin_run()
         if name == "hold":
-            self._hold_for_tracker = False
+            self.hold_cause = HoldCause.OPERATOR
         if name == "resume":
             # The error may have changed while holding; restart the integrator from zero so it
             # does not release a stale push.
             self.pid.reset()
-            self._settled_s = 0.0
+            self.motion.resumed()
         if name == "ack":
             for a in self.alarms:
                 a.acked = True
         if name in ("stop", "arm"):
-            self.phase = Phase.NONE
-            self._retract = None
+            self.motion.abort()
             self.retracted = False
         self.state = target
         log.info("command %s → %s", name, target.value)
@@ -207,39 +209,36 @@ class Controller:
 
     def _begin_run(self) -> None:
         assert self.path is not None and self.p0 is not None
-        c = self.cfg.control
-        start = self.path.commanded_mm_deg[0]
         here = self.p0 + self.total
         self.pid.reset()
         self.sp_prev = here.copy()
-        if np.linalg.norm(start[:3] - here[:3]) > 1e-3 or np.any(np.abs(start[3:] - here[3:]) > 1e-4):
-            self._traj = Trajectory(np.vstack([here, start]), c.approach_speed_mm_s, c.accel_mm_s2)
-            self.phase = Phase.APPROACH
-        else:
-            self._start_settle()
-        self._t_phase_s = 0.0
-
-    def _start_settle(self) -> None:
-        self._settled_s = 0.0
-        self._settle_err = np.full(3, 1.0)  # start "unsettled" (1 mm) so noise cannot pass at once
-        self._t_phase_s = 0.0
-        if self.cfg.control.feedback:
-            self.phase = Phase.SETTLE
-        else:
-            self._start_cut()
-
-    def _start_cut(self) -> None:
-        assert self.path is not None
-        c = self.cfg.control
-        feed_mm_s = self.path.feed_mm_min / 60.0 * c.feed_scale
-        self._traj = Trajectory(self.path.commanded_mm_deg, feed_mm_s, c.accel_mm_s2)
-        self.phase = Phase.CUT
-        self._t_phase_s = 0.0
+        self.motion.begin(self.path, here)
 
     def raise_alarm(self, code: str, message: str) -> None:
         self.alarms.append(Alarm(code, message, self.clock()))
         del self.alarms[:-50]  # keep the newest 50
         log.warning("alarm %s: %s", code, message)
+
+    def _hold(self, cause: HoldCause, code: str, message: str) -> None:
+        self.state = State.HOLD
+        self.hold_cause = cause
+        self.raise_alarm(code, message)
+
+    # ----- what the sequencer knows -----
+
+    @property
+    def phase(self) -> Phase:
+        return self.motion.phase
+
+    @property
+    def progress(self) -> float:
+        """Fraction of the cut done."""
+        return self.motion.progress
+
+    @property
+    def sp(self) -> np.ndarray:
+        """This cycle's setpoint (base frame, mm and deg)."""
+        return self.motion.sp
 
     # ----- the robot's session -----
 
@@ -302,7 +301,7 @@ class Controller:
         """The robot switched RSI on (again): its corrections so far are gone."""
         if self.state in (State.RUNNING, State.HOLD):
             self.state = State.FAULT
-            self.phase = Phase.NONE
+            self.motion.abort()  # a retract under way too: C is gone, its increments mean nothing
             self.raise_alarm("rsi_restart", "robot restarted RSI mid-path; corrections reset")
         p0 = self.rsi.p0
         self.sp_prev = p0.copy() if p0 is not None else np.zeros(6)
@@ -320,7 +319,7 @@ class Controller:
         self._rsol = np.array(pkt.rsol) if pkt.rsol is not None else None
         sample = self.pose_source.latest()
         meas = self.pose_source.tool_pose(sample, now)
-        if self.state is State.HOLD and self._hold_for_tracker and self.cfg.control.auto_resume:
+        if self.state is State.HOLD and self.hold_cause is HoldCause.TRACKER and self.cfg.control.auto_resume:
             self._maybe_auto_resume(now)
         delta = np.zeros(6)
         if self.state is State.RUNNING:
@@ -332,8 +331,9 @@ class Controller:
                 self._begin_retract(reason, now)
             else:
                 delta = self._run_step(now, meas)
-        elif self._retract is not None:
-            delta = self._retract_step()
+        elif self.motion.retracting:
+            delta = self.motion.retract_step()
+            self.sp_prev = self.sp.copy()
         if self.state is State.RUNNING or self.state is State.HOLD:
             err = self.sp - meas if meas is not None else np.full(6, np.nan)
             if meas is not None:
@@ -352,8 +352,11 @@ class Controller:
                     # Cannot convert without the joint angles: stay still and say why.
                     rsi.take_back(delta)
                     if self.state is State.RUNNING:
-                        self.state = State.HOLD
-                        self.raise_alarm("no_joints", "joint corrections need AIPos/ASPos in the packets")
+                        self._hold(
+                            HoldCause.NO_JOINTS,
+                            "no_joints",
+                            "joint corrections need AIPos/ASPos in the packets",
+                        )
                 else:
                     dq = self.robot_model.cartesian_to_joint_correction(q, delta)
             rsi.total_joint_deg += dq
@@ -389,22 +392,27 @@ class Controller:
             # Which check holds decides what may resume it (auto_resume: only the tracker's own
             # hold), so that is kept by where the reason came from, never read from its text.
             tracker_reason = self._tracker_blocker(now)
-            reason = tracker_reason or next((r for r in (check() for check in self.hold_checks) if r), None)
-            if reason is not None:
-                self.state = State.HOLD
-                self._hold_for_tracker = tracker_reason is not None
-                self.raise_alarm("hold", f"holding: {reason}")
+            if tracker_reason is not None:
+                self._hold(HoldCause.TRACKER, "hold", f"holding: {tracker_reason}")
                 return np.zeros(6)
-        else:
-            for check in self.hold_checks:
-                reason = check()
-                if reason:
-                    self.state = State.HOLD
-                    self.raise_alarm("hold", f"holding: {reason}")
-                    return np.zeros(6)
-        sp = self._advance_setpoint(meas)
-        if self.state is not State.RUNNING:
+        reason = next((r for r in (check() for check in self.hold_checks) if r), None)
+        if reason is not None:
+            self._hold(HoldCause.CHECK, "hold", f"holding: {reason}")
             return np.zeros(6)
+        event = self.motion.advance(meas)
+        if event is Event.DONE:
+            self.state = State.DONE
+            log.info("path done")
+            return np.zeros(6)
+        if event is Event.SETTLE_TIMEOUT:
+            c = self.cfg.control
+            self._hold(
+                HoldCause.SETTLE,
+                "settle_timeout",
+                f"error did not settle below {c.settle_tolerance_mm} mm within {c.settle_timeout_s} s",
+            )
+            return np.zeros(6)
+        sp = self.sp.copy()
         assert self.p0 is not None  # running: connected, the start pose is known
         # Feed-forward: to the new setpoint from where the robot was told to be.  Without feedback
         # nothing else would make up an increment the robot dropped (a late reply), so there it
@@ -450,30 +458,16 @@ class Controller:
         """
         from rtctl.interlocks import RetractPlan
 
-        self.state = State.HOLD
-        self._hold_for_tracker = False
         self.retracted = True
         il = self.interlock_cfg
         if il is None or (self.cfg.control.feedback and self._tracker_blocker(now)):
             # No plan, or the tracker cannot see the tool: standing still beats a blind move.
-            self.raise_alarm("spindle", f"holding (no retract): {reason}")
+            self._hold(HoldCause.SPINDLE, "spindle", f"holding (no retract): {reason}")
             return
         plan = RetractPlan(self.cfg.control.retract_normal_out, il.retract_mm, il.retract_speed_mm_s)
-        self._retract = plan.increments_mm(self.dt_s)
-        self.raise_alarm("spindle", f"holding and retracting {il.retract_mm:g} mm off the wall: {reason}")
-
-    def _retract_step(self) -> np.ndarray:
-        assert self._retract is not None
-        inc = next(self._retract, None)
-        if inc is None:
-            self._retract = None
-            log.info("retract done")
-            return np.zeros(6)
-        delta = np.zeros(6)
-        delta[:3] = inc
-        self.sp = self.sp + delta  # the setpoint goes along: errors stay meaningful in the record
-        self.sp_prev = self.sp.copy()
-        return delta
+        self.motion.begin_retract(plan.increments_mm(self.dt_s))
+        msg = f"holding and retracting {il.retract_mm:g} mm off the wall: {reason}"
+        self._hold(HoldCause.SPINDLE, "spindle", msg)
 
     def _maybe_auto_resume(self, now: float) -> None:
         """Configured auto-resume after a tracker re-lock: only once the estimate has settled."""
@@ -485,43 +479,6 @@ class Controller:
             if check():
                 return
         self.pid.reset()
-        self._hold_for_tracker = False
+        self.hold_cause = None
         self.state = State.RUNNING
         log.info("tracker re-locked and settled: resuming")
-
-    def _advance_setpoint(self, meas: np.ndarray | None) -> np.ndarray:
-        """Move the setpoint one cycle along the current phase; may change phase/state."""
-        assert self.path is not None
-        self._t_phase_s += self.dt_s
-        c = self.cfg.control
-        if self.phase is Phase.APPROACH:
-            assert self._traj is not None
-            self.sp = self._traj.pose_at(self._t_phase_s)
-            if self._t_phase_s >= self._traj.duration_s:
-                self._start_settle()
-        elif self.phase is Phase.SETTLE:
-            self.sp = self.path.commanded_mm_deg[0].copy()
-            # Judge the settle on the low-passed error (τ = 50 ms): tracker noise alone is
-            # ~0.02–0.03 mm in norm per sample, the bias we wait out is what matters.
-            if meas is not None:
-                a = self.dt_s / (self.dt_s + 0.05)
-                self._settle_err = (1 - a) * self._settle_err + a * (self.sp[:3] - meas[:3])
-            e = float(np.linalg.norm(self._settle_err)) if meas is not None else float("inf")
-            self._settled_s = self._settled_s + self.dt_s if e < c.settle_tolerance_mm else 0.0
-            if self._settled_s >= c.settle_time_s:
-                self._start_cut()
-            elif self._t_phase_s > c.settle_timeout_s:
-                self.state = State.HOLD
-                self.raise_alarm(
-                    "settle_timeout",
-                    f"error did not settle below {c.settle_tolerance_mm} mm within {c.settle_timeout_s} s",
-                )
-        elif self.phase is Phase.CUT:
-            assert self._traj is not None
-            self.sp = self._traj.pose_at(self._t_phase_s)
-            self.progress = min(1.0, self._t_phase_s / self._traj.duration_s)
-            if self._t_phase_s >= self._traj.duration_s:
-                self.state = State.DONE
-                log.info("path done")
-        self.stats.phase_cycles[self.phase.value] = self.stats.phase_cycles.get(self.phase.value, 0) + 1
-        return self.sp.copy()

@@ -318,6 +318,30 @@ def test_auto_resume_resumes_only_the_trackers_own_hold() -> None:
     assert cell.ctl.state is State.HOLD
 
 
+@pytest.mark.slow  # 15 s of 1 kHz samples through the estimator: ~10 s here
+def test_auto_resume_never_lifts_a_settle_timeout_even_after_a_tracker_hold() -> None:
+    # What held is set with every hold: a tracker hold the operator resumed must not make the
+    # next hold, a settle timeout, look like the tracker's own (it would resume, time out at once
+    # and hold again, every cycle).
+    cfg = Config()
+    cfg = replace(cfg, control=replace(cfg.control, auto_resume=True))
+    path0 = thesis_cut_path().commanded_mm_deg[0]
+    cell = Cell(cfg, start=path0 + np.array([0.0, 0.5, 0.0, 0.0, 0.0, 0.0]))
+    cell.frozen = True  # the error never settles (as in the settle-timeout test)
+    cell.start_path()
+    cell.run_until(lambda: cell.ctl.phase is Phase.SETTLE, 100)
+    break_beam_for(cell, 10)
+    assert cell.ctl.state is State.HOLD
+    cell.step()
+    cell.ctl.command("resume")
+    cell.run_until(lambda: cell.ctl.state is not State.RUNNING, 4000)
+    assert cell.ctl.state is State.HOLD and cell.ctl.alarms[-1].code == "settle_timeout"
+    for _ in range(500):
+        assert cell.step() == ZERO6
+        assert cell.ctl.state is State.HOLD  # never resumed, not even for one cycle
+    assert [a.code for a in cell.ctl.alarms].count("settle_timeout") == 1
+
+
 # ------------------------------------------------------------------ no_joints
 
 
