@@ -11,39 +11,14 @@ import pytest
 from rtctl.config import Config, LimitsConfig
 from rtctl.control import Controller
 from rtctl.drivers.rsi_protocol import RobotPacket
-from rtctl.drivers.tracker import Tracker, TrackerSample, TrackerStatus
+from rtctl.drivers.tracker import TrackerStatus
 from rtctl.errors import SafetyError
 from rtctl.examples import thesis_cut_path
-from rtctl.geometry import pose_to_matrix, rot_to_quat_wxyz
 from rtctl.rsi_session import MIN_SESSION_CYCLES
 from rtctl.safety import Phase, State
+from rtctl.testing.memory import MemoryTracker
 
 START = np.array([1470.0, -25.0, 830.0, 0.0, 0.0, 180.0])
-
-
-class MemoryTracker(Tracker):
-    """A tracker whose samples the test sets directly."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.connected = True
-
-    async def _open(self) -> None: ...
-    async def _close(self) -> None: ...
-
-    def put(self, pose: np.ndarray, status: TrackerStatus = TrackerStatus.OK, age_s: float = 0.0) -> None:
-        T = pose_to_matrix(pose)
-        seq = self._latest.seq + 1 if self._latest else 0
-        self._publish(
-            TrackerSample(
-                seq,
-                0.0,
-                time.monotonic() - age_s,
-                tuple(T[:3, 3]),
-                tuple(rot_to_quat_wxyz(T[:3, :3])),
-                status,
-            )
-        )  # type: ignore[arg-type]
 
 
 class Robot:

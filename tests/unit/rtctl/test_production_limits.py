@@ -17,13 +17,13 @@ import pytest
 from rtctl.config import Config
 from rtctl.control import Controller
 from rtctl.drivers.rsi_protocol import RobotPacket
-from rtctl.drivers.tracker import Tracker, TrackerSample, TrackerStatus
+from rtctl.drivers.tracker import TrackerStatus
 from rtctl.errors import SafetyError
 from rtctl.examples import thesis_cut_path
-from rtctl.geometry import pose_to_matrix, rot_to_quat_wxyz
 from rtctl.interlocks import InterlockConfig
 from rtctl.rsi_session import MIN_SESSION_CYCLES
 from rtctl.safety import Phase, State
+from rtctl.testing.memory import MemoryTracker
 
 CYCLE_S = 0.004
 SAMPLE_S = 0.001  # the AT960 at 1 kHz
@@ -42,26 +42,6 @@ class Clock:
         return self.t_s
 
 
-class ClockTracker(Tracker):
-    """A tracker whose samples arrive at the test clock's time."""
-
-    def __init__(self, clock: Clock) -> None:
-        super().__init__()
-        self.clock = clock
-        self.connected = True
-
-    async def _open(self) -> None: ...
-    async def _close(self) -> None: ...
-
-    def put(self, pose: np.ndarray, status: TrackerStatus = TrackerStatus.OK) -> None:
-        T = pose_to_matrix(pose)
-        seq = self._latest.seq + 1 if self._latest else 0
-        t = self.clock.t_s
-        pos = (float(T[0, 3]), float(T[1, 3]), float(T[2, 3]))
-        q = rot_to_quat_wxyz(T[:3, :3])
-        self._publish(TrackerSample(seq, t, t, pos, (q[0], q[1], q[2], q[3]), status))
-
-
 class Cell:
     """A robot that obeys RSI (or, with ``frozen``, a POSCORR window that lets nothing through)
     and reports RSol, a tracker on the tool, and the controller between them."""
@@ -74,7 +54,7 @@ class Cell:
         joints: bool = True,
     ) -> None:
         self.clock = Clock()
-        self.tracker = ClockTracker(self.clock)
+        self.tracker = MemoryTracker(self.clock)
         self.ctl = Controller(cfg or Config(), self.tracker, clock=self.clock)
         self.start = start.copy()
         self.commanded = start.copy()

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from rtctl.config import Config
-from rtctl.drivers.tracker import Tracker, TrackerSample, TrackerStatus
-from rtctl.geometry import invert, matrix_to_pose, pose_to_matrix, rot_to_quat_wxyz
+from rtctl.drivers.tracker import TrackerStatus
+from rtctl.geometry import invert, matrix_to_pose, pose_to_matrix
+from rtctl.testing.memory import MemoryTracker
 from rtctl.tool_pose import ToolPoseSource
 
 T_BASE_TRACKER = (2500.0, -300.0, 50.0, 90.0, 0.0, 0.0)
@@ -17,36 +18,20 @@ T_TOOL_PROBE = (0.0, 40.0, 120.0, 0.0, 0.0, 0.0)
 PROBE = np.array([1000.0, 200.0, 800.0, 10.0, 5.0, 170.0])  # in the tracker frame
 
 
-class Fake(Tracker):
-    def __init__(self) -> None:
-        super().__init__()
-        self.connected = True
-
-    async def _open(self) -> None: ...
-    async def _close(self) -> None: ...
-
-    def put(self, t_s: float, pose: np.ndarray = PROBE, status: TrackerStatus = TrackerStatus.OK) -> None:
-        T = pose_to_matrix(pose)
-        q = rot_to_quat_wxyz(T[:3, :3])
-        seq = self._latest.seq + 1 if self._latest else 0
-        pos = (float(T[0, 3]), float(T[1, 3]), float(T[2, 3]))
-        self._publish(TrackerSample(seq, t_s, t_s, pos, (q[0], q[1], q[2], q[3]), status))
-
-
-def source(estimator: bool) -> tuple[ToolPoseSource, Fake]:
+def source(estimator: bool) -> tuple[ToolPoseSource, MemoryTracker]:
     cfg = Config()
     cfg = replace(
         cfg,
         frames=replace(cfg.frames, T_base_tracker=T_BASE_TRACKER, T_tool_probe=T_TOOL_PROBE),
         control=replace(cfg.control, estimator=estimator),
     )
-    tracker = Fake()
+    tracker = MemoryTracker()
     return ToolPoseSource(cfg, tracker), tracker
 
 
 def test_the_tool_is_the_probe_carried_through_the_cells_frames() -> None:
     src, tracker = source(estimator=False)
-    tracker.put(10.0)
+    tracker.put(PROBE, t_s=10.0)
     want = matrix_to_pose(
         pose_to_matrix(T_BASE_TRACKER) @ pose_to_matrix(PROBE) @ invert(pose_to_matrix(T_TOOL_PROBE))
     )
@@ -64,7 +49,7 @@ def test_the_tool_is_the_probe_carried_through_the_cells_frames() -> None:
 )
 def test_an_unusable_sample_is_no_pose_and_says_why(status: TrackerStatus, says: str) -> None:
     src, tracker = source(estimator=False)
-    tracker.put(10.0, status=status)
+    tracker.put(PROBE, status, t_s=10.0)
     assert src.tool_pose(src.latest(), 10.0) is None
     assert (src.blocker(10.0) or "").startswith(says)
 
@@ -72,7 +57,7 @@ def test_an_unusable_sample_is_no_pose_and_says_why(status: TrackerStatus, says:
 def test_a_sample_past_the_staleness_limit_blocks_and_a_lost_link_blocks_at_once() -> None:
     src, tracker = source(estimator=False)
     assert src.blocker(0.0) == "no tracker sample yet"
-    tracker.put(10.0)
+    tracker.put(PROBE, t_s=10.0)
     assert src.blocker(10.019) is None
     assert "stale (21.0 ms old)" in (src.blocker(10.021) or "")
     tracker.connected = False
@@ -84,11 +69,11 @@ def test_samples_reach_the_estimator_only_after_the_reply_and_never_unusable_one
     est = src.estimator
     assert est is not None
     for k in range(5):
-        tracker.put(10.0 + 0.001 * k)
+        tracker.put(PROBE, t_s=10.0 + 0.001 * k)
     assert est.accepted == 0  # the cycle has not answered yet: nothing fed in between
     src.after_reply()
     assert est.accepted == 5
-    tracker.put(10.006, status=TrackerStatus.BEAM_BROKEN)
+    tracker.put(PROBE, TrackerStatus.BEAM_BROKEN, t_s=10.006)
     src.after_reply()
     assert est.accepted == 5 and est.rejected == 0  # never fed, not even as a rejection
     pose = src.tool_pose(src.latest(), 10.006)
@@ -99,7 +84,7 @@ def test_settled_means_settled_on_fresh_samples() -> None:
     src, tracker = source(estimator=True)
     assert not src.settled(10.0)  # nothing yet
     for k in range(200):  # 0.2 s of a still probe at 1 kHz
-        tracker.put(10.0 + 0.001 * k)
+        tracker.put(PROBE, t_s=10.0 + 0.001 * k)
         src.after_reply()
     t_last = 10.0 + 0.199
     assert src.settled(t_last + 0.019)
