@@ -1,8 +1,9 @@
 """The RSI endpoint: a UDP socket the robot sends to every IPO cycle.
 
-The robot is the clock.  ``datagram_received`` runs the whole cycle synchronously — parse, the
-controller's step, the preformatted reply, ``sendto`` — so nothing else on the event loop can sit
-between a packet and its answer.
+The robot is the clock.  ``datagram_received`` answers each packet synchronously, so nothing else
+on the event loop can sit between a packet and its answer: it parses and checks the packet, then
+sends the reply prepared before it arrived if one fits (``prepared``, a :class:`PreparedReplies`),
+or else computes it now (the handler) and sends that.  Bookkeeping runs after the send.
 
 One answer per robot packet: a datagram from the robot's address whose IPOC can be read is
 answered exactly once, malformed or not (a bad one with the "stay still" correction).  A datagram
@@ -19,7 +20,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Self
+from typing import Protocol, Self
 
 from rtctl.drivers.rsi_protocol import CART, JOINT, ReplyBuilder, RobotPacket, extract_ipoc, parse_robot
 from rtctl.errors import ProtocolError, RobotLinkError
@@ -28,6 +29,18 @@ log = logging.getLogger(__name__)
 
 CycleHandler = Callable[[RobotPacket, int], tuple[float, ...]]
 SafeReply = Callable[[], tuple[float, ...]]
+
+
+class PreparedReplies(Protocol):
+    """Replies made before their packet arrives (the runtime's rtctl/prepared.py)."""
+
+    def take(self, pkt: RobotPacket, t_rx_ns: int) -> bytes | None:
+        """The reply for this parsed packet, if one was prepared and still fits it."""
+        ...
+
+    def committed(self, pkt: RobotPacket, t_rx_ns: int) -> None:
+        """The reply from ``take`` was sent: the packet's bookkeeping."""
+        ...
 
 
 @dataclass(slots=True)
@@ -75,6 +88,7 @@ class RsiLink:
         self.max_datagram_bytes = max_datagram_bytes
         self.on_reply = on_reply  # (ipoc, t_rx_ns, t_tx_ns), e.g. to stamp the recording
         self.after_reply: Callable[[], None] | None = None
+        self.prepared: PreparedReplies | None = None
         self.counters = LinkCounters()
         self._transport: asyncio.DatagramTransport | None = None
         self._last_log_s: dict[str, float] = {}
@@ -118,6 +132,25 @@ class RsiLink:
             self._warn("malformed", "malformed RSI packet answered with hold: %s%s", what, exc)
             self._send(self.builder.build(ipoc, self.safe_reply()), addr, ipoc, t_rx)
             return
+        prep = self.prepared
+        if prep is not None:
+            try:
+                reply = prep.take(pkt, t_rx)
+            except Exception:  # a bug there: the reply is computed now, as without preparation
+                c.handler_errors += 1
+                log.exception("prepared reply failed; computing this one on arrival")
+                reply = None
+            if reply is not None:
+                assert self._transport is not None
+                self._transport.sendto(reply, addr)
+                t_tx = time.monotonic_ns()
+                try:
+                    prep.committed(pkt, t_rx)
+                except Exception:
+                    c.handler_errors += 1
+                    log.exception("bookkeeping after a prepared reply failed")
+                self._sent(pkt.ipoc, t_rx, t_tx)
+                return
         try:
             corr = self.handler(pkt, t_rx)
         except Exception:  # a bug in the cycle must still leave the robot answered and still
@@ -129,7 +162,9 @@ class RsiLink:
     def _send(self, reply: bytes, addr: tuple[str | object, ...], ipoc: int, t_rx: int) -> None:
         assert self._transport is not None
         self._transport.sendto(reply, addr)
-        t_tx = time.monotonic_ns()
+        self._sent(ipoc, t_rx, time.monotonic_ns())
+
+    def _sent(self, ipoc: int, t_rx: int, t_tx: int) -> None:
         c = self.counters
         c.replied += 1
         c.last_reply_ns = t_tx - t_rx

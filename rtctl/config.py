@@ -43,10 +43,18 @@ class RsiConfig:
     with_stop: bool = False  # send <Stop> (robot-side stop request) with every reply
     digital_out: str | None = None  # name of a digital-output element, if the config has one
     max_datagram_bytes: int = 2048
+    # Each reply is computed this long before its packet is due and sent the moment the packet
+    # has been checked (rtctl/prepared.py, docs/control.md); 0: computed on arrival.
+    prepare_lead_ms: float = 1.0
 
     def __post_init__(self) -> None:
         if not 0 < self.listen_port < 65536:
             raise ConfigError(f"rsi.listen_port: must be 1..65535 (got {self.listen_port})")
+        if not 0.0 <= self.prepare_lead_ms < self.cycle_ms:
+            raise ConfigError(
+                f"rsi.prepare_lead_ms: must be in [0, rsi.cycle_ms = {self.cycle_ms}) "
+                f"(got {self.prepare_lead_ms})"
+            )
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ import numpy as np
 
 from rtctl.config import Config
 from rtctl.drivers.rsi_protocol import RobotPacket
-from rtctl.drivers.tracker import Tracker
+from rtctl.drivers.tracker import Tracker, TrackerSample
 from rtctl.errors import SafetyError
 from rtctl.estimation import PoseEstimator
 from rtctl.geometry import wrap_deg
@@ -65,7 +65,35 @@ class Alarm:
 @dataclass
 class CycleStats:
     cycles: int = 0
+    repeats: int = 0  # packets with the IPOC of the one before (answered "stay still")
     err_norm_mm: float = float("nan")
+
+
+@dataclass(frozen=True, slots=True)
+class _Result:
+    """One cycle's computed increment and what the recording says about it."""
+
+    delta: np.ndarray  # Cartesian increment, mm and deg, base frame
+    meas: np.ndarray | None
+    err: np.ndarray
+    sample: TrackerSample | None
+    now: float  # the time it was computed for (the packet's, monotonic s)
+    state: State
+    phase: Phase
+    sp: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class Prepared:
+    """A reply computed before its packet arrived (Controller.prepare)."""
+
+    ipoc: int  # the packet it answers
+    t_due_ns: int  # when that packet was expected (monotonic)
+    delay: int  # the robot's Delay it assumes: a grown one means a reply was lost since
+    generation: int  # the controller's generation it was computed in (a command changes it)
+    result: _Result
+    out: tuple[float, ...]  # the reply's values
+    saved: tuple[object, ...]  # the controller as it was before (Controller.discard)
 
 
 class HoldCause(enum.Enum):
@@ -123,12 +151,18 @@ class Controller:
         if config.robot.model != "none":
             self.robot_model = RobotModel(tool_pose=config.robot.tool_pose)
         self.last_q_deg: tuple[float, ...] | None = None  # ASPos (or AIPos) of the last packet
-        self._rsol: np.ndarray | None = None
+        self._rsol: np.ndarray | None = None  # the last packet's RSol (None: not sent)
+        self._last_delta = np.zeros(6)  # the last increment sent
+        # Counts every change a prepared reply cannot have foreseen: a command, an alarm, a new
+        # RSI session.  A reply prepared in an older generation is not sent.
+        self.generation = 0
+        self._outstanding: Prepared | None = None  # prepared, neither sent nor discarded yet
         self.interlock_cfg: Any = None  # InterlockConfig when a spindle is configured (retract plan)
 
     # ----- operator commands (called between cycles, on the same event loop) -----
 
     def load_path(self, path: ToolPath) -> None:
+        self._drop_prepared()
         if self.state in (State.RUNNING, State.HOLD):
             raise SafetyError(f"cannot load a path while {self.state.value}; stop first")
         self.path = path
@@ -137,6 +171,7 @@ class Controller:
 
     def command(self, name: str) -> None:
         """arm / start / hold / resume / stop / ack, with their preconditions."""
+        self._drop_prepared()
         target = next_state(self.state, name)
         if name == "arm" and self.path is None:
             raise SafetyError("no path loaded")
@@ -215,6 +250,7 @@ class Controller:
         self.motion.begin(self.path, here)
 
     def raise_alarm(self, code: str, message: str) -> None:
+        self._drop_prepared()
         self.alarms.append(Alarm(code, message, self.clock()))
         del self.alarms[:-50]  # keep the newest 50
         log.warning("alarm %s: %s", code, message)
@@ -299,6 +335,8 @@ class Controller:
 
     def _on_connect(self) -> None:
         """The robot switched RSI on (again): its corrections so far are gone."""
+        self._drop_prepared()
+        self._last_delta = np.zeros(6)
         if self.state in (State.RUNNING, State.HOLD):
             self.state = State.FAULT
             self.motion.abort()  # a retract under way too: C is gone, its increments mean nothing
@@ -306,17 +344,113 @@ class Controller:
         p0 = self.rsi.p0
         self.sp_prev = p0.copy() if p0 is not None else np.zeros(6)
 
-    def cycle(self, pkt: RobotPacket, t_rx_ns: int) -> tuple[float, ...]:
-        """Compute this packet's correction. Never raises for a well-formed packet."""
+    def cycle(self, pkt: RobotPacket, t_rx_ns: int, reply: str = "off") -> tuple[float, ...]:
+        """Compute this packet's correction on its arrival. Never raises for a well-formed packet.
+
+        ``reply`` goes into the recording: why this reply was computed on arrival rather than
+        prepared before it (rtctl/prepared.py), or "off" without preparation.
+        """
+        if pkt.ipoc == self.rsi.last_ipoc:
+            # The same datagram again (duplicated on the way): answered, and it changes nothing:
+            # not a new session, no second increment, no second recording row.
+            self.stats.repeats += 1
+            return self.hold_correction()
         now = t_rx_ns / 1e9
-        st = self.stats
-        st.cycles += 1
+        self._drop_prepared()  # the link discards a prepared reply it does not send; this is sure
+        self._packet_in(pkt, now)
+        r = self._compute(now, self._rsol)
+        out = self._send_out(r.delta, self.last_q_deg)
+        self._record_row(pkt.ipoc, t_rx_ns, r, out, reply)
+        return out
+
+    # ----- the prepared reply (rtctl/prepared.py) -----
+
+    def prepare(self, ipoc: int, t_due_ns: int) -> Prepared | str:
+        """The reply to the packet ``ipoc``, expected at ``t_due_ns``, computed now; or why not.
+
+        Everything the compute changes is saved first, so that :meth:`discard` puts it back if
+        the packet turns out not to be the one it was prepared for.  The packet's own fields are
+        not known yet: the robot's commanded pose is predicted (the last RSol plus the increment
+        sent since), and its Delay is checked before the reply is used (:meth:`Prepared.fits`).
+        """
+        if self._joint:
+            return "joint"  # the joint conversion needs the packet's own joint angles
+        if self.motion.retracting:
+            return "retract"  # an iterator: not saved and restored (a rare, short phase)
+        if self.rsi.last_ipoc is None:
+            return "first"
+        self._drop_prepared()
+        self.pose_source.after_reply()  # every sample so far into the estimator
+        saved = self._save()
+        rsol = self._rsol + self._last_delta if self._rsol is not None else None
+        r = self._compute(t_due_ns / 1e9, rsol)
+        out_vec = self.total + r.delta if self.cfg.rsi.mode == "absolute" else r.delta
+        out = tuple(float(v) for v in out_vec)
+        self._outstanding = Prepared(ipoc, t_due_ns, self.rsi.last_delay, self.generation, r, out, saved)
+        return self._outstanding
+
+    def commit(self, p: Prepared, pkt: RobotPacket, t_rx_ns: int) -> None:
+        """The prepared reply went out in answer to ``pkt``: account for both."""
+        # The link sends only a reply of the current generation, and every drop changes it.
+        assert self._outstanding is p, "a prepared reply was sent after it was dropped"
+        self._outstanding = None
+        self._packet_in(pkt, t_rx_ns / 1e9)
+        self.rsi.sent(p.result.delta)
+        self._last_delta = p.result.delta
+        self._record_row(pkt.ipoc, t_rx_ns, p.result, p.out, "prepared")
+
+    def discard(self, p: Prepared) -> None:
+        """The prepared reply is not used: everything is as before it was prepared (if it was
+        not put back already, by a command or an alarm since)."""
+        if self._outstanding is p:
+            self._outstanding = None
+            self._restore(p.saved)
+
+    def _drop_prepared(self) -> None:
+        """Something a prepared reply could not foresee (a command, an alarm, a path, a new RSI
+        session, a reply computed on arrival): it is not sent, and what it changed is put back
+        before anything else happens."""
+        self.generation += 1
+        p, self._outstanding = self._outstanding, None
+        if p is not None:
+            self._restore(p.saved)
+
+    def _save(self) -> tuple[object, ...]:
+        return (
+            self.state,
+            self.hold_cause,
+            self.retracted,
+            list(self.alarms),
+            self.sp_prev,
+            self.stats.err_norm_mm,
+            self.motion.save(),
+            self.pid.save(),
+        )
+
+    def _restore(self, saved: tuple[object, ...]) -> None:
+        state, cause, retracted, alarms, sp_prev, err, motion, pid = saved
+        self.state, self.hold_cause, self.retracted = state, cause, retracted  # type: ignore[assignment]
+        self.alarms = alarms  # type: ignore[assignment]
+        self.sp_prev, self.stats.err_norm_mm = sp_prev, err  # type: ignore[assignment]
+        self.motion.restore(motion)  # type: ignore[arg-type]
+        self.pid.restore(pid)  # type: ignore[arg-type]
+
+    # ----- the cycle's parts -----
+
+    def _packet_in(self, pkt: RobotPacket, now: float) -> None:
+        """What the packet tells: the robot's session, its commanded pose and joint angles."""
+        self.stats.cycles += 1
         rsi = self.rsi
         if rsi.on_packet(pkt, now):
             self._on_connect()
         if rsi.just_steady:
             self._check_session()
         self._rsol = np.array(pkt.rsol) if pkt.rsol is not None else None
+        self.last_q_deg = pkt.aspos if pkt.aspos is not None else pkt.aipos
+
+    def _compute(self, now: float, rsol: np.ndarray | None) -> _Result:
+        """This cycle's increment and what the recording says about it; ``now``: the packet's
+        time (monotonic s), ``rsol``: the robot's commanded pose (None: our own sum)."""
         sample = self.pose_source.latest()
         meas = self.pose_source.tool_pose(sample, now)
         if self.state is State.HOLD and self.hold_cause is HoldCause.TRACKER and self.cfg.control.auto_resume:
@@ -330,7 +464,7 @@ class Controller:
             if reason:
                 self._begin_retract(reason, now)
             else:
-                delta = self._run_step(now, meas)
+                delta = self._run_step(now, meas, rsol)
         elif self.motion.retracting:
             delta = self.motion.retract_step()
             self.sp_prev = self.sp.copy()
@@ -341,10 +475,14 @@ class Controller:
                     err[i] = wrap_deg(float(err[i]))
         else:
             err = np.full(6, np.nan)
-        st.err_norm_mm = float(np.linalg.norm(err[:3]))
+        self.stats.err_norm_mm = float(np.linalg.norm(err[:3]))
+        return _Result(delta, meas, err, sample, now, self.state, self.phase, self.sp)
+
+    def _send_out(self, delta: np.ndarray, q: tuple[float, ...] | None) -> tuple[float, ...]:
+        """Account for the increment and turn it into the reply's values for the RSI mode."""
+        rsi = self.rsi
         rsi.sent(delta)
-        q = pkt.aspos if pkt.aspos is not None else pkt.aipos
-        self.last_q_deg = q
+        self._last_delta = delta
         if self._joint:
             dq = np.zeros(6)
             if np.any(delta):
@@ -363,30 +501,34 @@ class Controller:
             out_vec = self.total_joint_deg if self.cfg.rsi.mode == "absolute" else dq
         else:
             out_vec = self.total if self.cfg.rsi.mode == "absolute" else delta
-        out = tuple(float(v) for v in out_vec)
-        if self._record is not None:
-            m = tuple(float(v) for v in meas) if meas is not None else _NAN6
-            self._record(
-                (
-                    pkt.ipoc,
-                    t_rx_ns,
-                    0,
-                    self.state.value,
-                    self.phase.value,
-                    rsi.last_delay,
-                    *(float(v) for v in self.sp),
-                    *m,
-                    *(float(v) for v in err),
-                    *out,
-                    int(sample.status) if sample else -1,
-                    int((now - sample.t_rx_mono_s) * 1e6) if sample else -1,
-                    sample.seq if sample else -1,
-                    self.estimator.rejected if self.estimator is not None else -1,
-                )
-            )
-        return out
+        return tuple(float(v) for v in out_vec)
 
-    def _run_step(self, now: float, meas: np.ndarray | None) -> np.ndarray:
+    def _record_row(self, ipoc: int, t_rx_ns: int, r: _Result, out: tuple[float, ...], reply: str) -> None:
+        if self._record is None:
+            return
+        meas, sample = r.meas, r.sample
+        m = tuple(float(v) for v in meas) if meas is not None else _NAN6
+        self._record(
+            (
+                ipoc,
+                t_rx_ns,
+                0,
+                r.state.value,
+                r.phase.value,
+                self.rsi.last_delay,
+                *(float(v) for v in r.sp),
+                *m,
+                *(float(v) for v in r.err),
+                *out,
+                int(sample.status) if sample else -1,
+                int((r.now - sample.t_rx_mono_s) * 1e6) if sample else -1,
+                sample.seq if sample else -1,
+                self.estimator.rejected if self.estimator is not None else -1,
+                reply,
+            )
+        )
+
+    def _run_step(self, now: float, meas: np.ndarray | None, rsol: np.ndarray | None) -> np.ndarray:
         feedback = self.cfg.control.feedback
         if feedback:
             # Which check holds decides what may resume it (auto_resume: only the tracker's own
@@ -433,7 +575,7 @@ class Controller:
         # How far the robot's commanded pose is off the nominal path after this step.  RSol is the
         # robot's own account of its commanded pose, so an increment the robot never applied (a
         # missed reply in #RELATIVE mode) is not counted as a push; without RSol, our own sum.
-        commanded = self._rsol if self._rsol is not None else self.p0 + self.total
+        commanded = rsol if rsol is not None else self.p0 + self.total
         dev = commanded + delta - sp
         dev[3:] = _wrap180(dev[3:])
         if np.any(np.abs(dev[:3]) > lim.feedback_total_mm) or np.any(

@@ -29,6 +29,7 @@ from rtctl.drivers.spindle import Spindle
 from rtctl.drivers.tracker import Tracker
 from rtctl.errors import DeviceError, RtctlError, SafetyError
 from rtctl.path import load_path
+from rtctl.prepared import ReplyPreparer, reply_counts
 from rtctl.recorder import Recorder
 from rtctl.rt import apply as apply_rt
 from rtctl.safety import State
@@ -84,6 +85,7 @@ class Daemon:
         self.exit_when_done = exit_when_done
         self.controller: Controller | None = None
         self.link: RsiLink | None = None
+        self.preparer: ReplyPreparer | None = None
         self.recorder: Recorder | None = None
         self.spindle: Spindle | None = None
         self.telemetry: Telemetry | None = None
@@ -160,6 +162,9 @@ class Daemon:
             "cycles": ctl.stats.cycles,
             "robot_late_count": ctl.rsi.last_delay,
             "rsi_restarts": ctl.rsi.restarts,  # robot RSI_ON calls after its first session
+            # How the replies were made: prepared before their packet, or computed on arrival
+            # and why (rtctl/prepared.py).
+            "replies": reply_counts(self.preparer.counts if self.preparer else None, ctl.stats.cycles),
             "error_mm": None if ctl.stats.err_norm_mm != ctl.stats.err_norm_mm else ctl.stats.err_norm_mm,
             "correction_total": [round(float(v), 4) for v in ctl.total],
             "last_processing_us": link.counters.last_reply_ns / 1000.0,
@@ -315,7 +320,13 @@ class Daemon:
                     self.recorder.stamp_tx if self.recorder else None,
                 )
             )
-            if ctl.estimator is not None:
+            if r.prepare_lead_ms > 0:
+                loop = asyncio.get_running_loop()
+                self.preparer = ReplyPreparer(ctl, builder, r.prepare_lead_ms, loop.call_later)
+                self.link.handler = self.preparer.compute
+                self.link.prepared = self.preparer
+                self.link.after_reply = self.preparer.after_reply
+            elif ctl.estimator is not None:
                 self.link.after_reply = ctl.after_reply
             await stack.enter_async_context(ApiServer(self.socket_path, self.handle, cfg.api.mode))
             if cfg.mqtt.enabled:

@@ -118,6 +118,13 @@ class MotionSequencer:
                 return Event.DONE
         return None
 
+    def save(self) -> dict[str, object]:
+        """Everything ``advance`` may change (it replaces arrays, never writes into them)."""
+        return dict(vars(self))
+
+    def restore(self, saved: dict[str, object]) -> None:
+        vars(self).update(saved)
+
     # ----- the spindle-fault retract -----
 
     @property

@@ -93,3 +93,11 @@ class PosePid:
     def reset(self) -> None:
         for ax in self.axes:
             ax.reset()
+
+    def save(self) -> tuple[tuple[float, float | None, bool], ...]:
+        """The integrators and last errors, for a prepared reply that may not be sent."""
+        return tuple((ax.integral, ax.prev_error, ax.saturated) for ax in self.axes)
+
+    def restore(self, saved: tuple[tuple[float, float | None, bool], ...]) -> None:
+        for ax, (integral, prev, sat) in zip(self.axes, saved, strict=True):
+            ax.integral, ax.prev_error, ax.saturated = integral, prev, sat

@@ -17,7 +17,11 @@ Columns (frames and units in the names' convention of docs/control.md):
 - ``corr_*``: the correction sent (RKorr: this cycle's step in relative mode, the total in
   absolute mode; AKorr A1..A6 in degrees in joint mode);
 - ``tracker_status``, ``tracker_age_us``, ``tracker_seq``: the tracker sample the cycle used (-1:
-  none); ``est_rejected``: the estimator's rejected-sample count (-1: no estimator).
+  none); ``est_rejected``: the estimator's rejected-sample count (-1: no estimator);
+- ``reply``: how the reply was made (text): ``prepared`` before the packet arrived, or computed on
+  its arrival and why (rtctl/prepared.py: ``first``, ``early``, ``ipoc``, ``delay``, ``changed``,
+  ``stale``, ``joint``, ``retract``; ``off``: preparation switched off).  Recordings made before this
+  column existed read without it (the columns are read by name).
 
 Floats have 5 decimals; NaN (no measurement) is an empty field.  The recorder flushes whole lines,
 so only the last line can be torn by a kill: readers drop it.  A file in another format or version
@@ -71,8 +75,11 @@ RECORD_FIELDS = (
     "tracker_age_us",
     "tracker_seq",
     "est_rejected",
+    "reply",
 )
-TEXT_FIELDS = ("state", "phase")
+TEXT_FIELDS = ("state", "phase", "reply")
+# What every reader needs; the rest are read by name where they exist ("reply" came later).
+REQUIRED_FIELDS = ("ipoc", "t_rx_ns", "t_tx_ns", "state", "phase")
 HEADER = FORMAT_LINE + "\n" + ",".join(RECORD_FIELDS) + "\n"
 
 
@@ -106,7 +113,7 @@ def parse_header(lines: Sequence[str], source: str) -> tuple[str, ...]:
     if len(lines) < 2:
         raise InputError("no cycles recorded (the file ends inside its header)", source=source, line=2)
     names = tuple(lines[1].split(","))
-    missing = [n for n in ("ipoc", "t_rx_ns", "t_tx_ns", *TEXT_FIELDS) if n not in names]
+    missing = [n for n in REQUIRED_FIELDS if n not in names]
     if missing:
         raise InputError(f"column(s) {', '.join(missing)} missing", source=source, line=2)
     return names

@@ -1,7 +1,8 @@
 """The robot's RSI session, as its packets show it.
 
 From nothing but the packets this knows: when the robot switched RSI on (a new session: the first
-packet, an IPOC going backwards, or a jump past ``RSI_RESTART_GAP_MS``), whether the session has
+packet, an IPOC going backwards, or a jump past ``RSI_RESTART_GAP_MS``; the controller answers a
+repeated IPOC, a duplicated datagram, without passing it on), whether the session has
 run long enough for motion to start, the robot's cycle (its smallest IPOC step), and the total
 correction C the robot has really applied.  A reply that reaches the robot too late is never
 applied; the robot says so by raising ``<Delay>``, and that increment is taken back out of C.

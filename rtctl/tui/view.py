@@ -40,6 +40,7 @@ KNOWN_FIELDS = frozenset(
         "cycles",
         "robot_late_count",
         "rsi_restarts",
+        "replies",
         "error_mm",
         "correction_total",
         "last_processing_us",

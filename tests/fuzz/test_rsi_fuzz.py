@@ -32,6 +32,7 @@ from rtctl.drivers.rsi_protocol import (
 )
 from rtctl.errors import ProtocolError
 from rtctl.examples import thesis_cut_path
+from rtctl.prepared import ReplyPreparer
 from rtctl.rsi_session import MIN_SESSION_CYCLES
 from rtctl.safety import State
 
@@ -191,8 +192,34 @@ def reply_correction(reply: bytes) -> tuple[int, list[float]]:
     return parsed
 
 
-def running_link() -> tuple[RsiLink, Controller, FakeTransport, list[int]]:
-    """A link whose controller is RUNNING the thesis path open-loop, robot at START."""
+class Timer:
+    """The event loop's ``call_later`` for the preparer: each callback runs when fired."""
+
+    class Handle:
+        def __init__(self, fn: Callable[[], None]) -> None:
+            self.fn, self.cancelled = fn, False
+
+        def cancel(self) -> None:
+            self.cancelled = True
+
+    def __init__(self) -> None:
+        self.due: list[Timer.Handle] = []
+
+    def __call__(self, _delay_s: float, fn: Callable[[], None]) -> Timer.Handle:
+        h = Timer.Handle(fn)
+        self.due.append(h)
+        return h
+
+    def fire(self) -> None:
+        due, self.due = self.due, []
+        for h in due:
+            if not h.cancelled:
+                h.fn()
+
+
+def running_link() -> tuple[RsiLink, Controller, FakeTransport, list[int], Timer]:
+    """A link whose controller is RUNNING the thesis path open-loop, robot at START, with each
+    reply prepared before its packet as the daemon does (rtctl/prepared.py)."""
     cfg = Config()
     cfg = replace(
         cfg,
@@ -212,15 +239,20 @@ def running_link() -> tuple[RsiLink, Controller, FakeTransport, list[int]]:
     )
     tr = FakeTransport()
     link._transport = tr  # type: ignore[assignment,unused-ignore]
+    timer = Timer()
+    prep = ReplyPreparer(ctl, link.builder, cfg.rsi.prepare_lead_ms, timer)  # type: ignore[arg-type]
+    link.handler, link.prepared, link.after_reply = prep.compute, prep, prep.after_reply
     ipoc = 1000
     for _ in range(MIN_SESSION_CYCLES):  # a steady RSI session: motion may start
+        timer.fire()
         link._on_datagram(rob(ipoc), ROBOT)
         ipoc += 4
+    assert prep.counts["prepared"] == MIN_SESSION_CYCLES - 1  # all but the session's first
     ctl.load_path(thesis_cut_path())
     ctl.command("arm")
     ctl.command("start")
     assert ctl.state is State.RUNNING
-    return link, ctl, tr, [ipoc]
+    return link, ctl, tr, [ipoc], timer
 
 
 @given(
@@ -230,7 +262,7 @@ def running_link() -> tuple[RsiLink, Controller, FakeTransport, list[int]]:
 def test_one_answer_per_readable_ipoc_and_bad_ones_never_move_the_robot(
     kinds: list[str], data: st.DataObject
 ) -> None:
-    link, ctl, tr, next_ipoc = running_link()
+    link, ctl, tr, next_ipoc, timer = running_link()
     commanded = np.array(START)
     step_mm, step_deg = ctl.cfg.limits.step_mm, ctl.cfg.limits.step_deg
     for kind in kinds:
@@ -248,6 +280,7 @@ def test_one_answer_per_readable_ipoc_and_bad_ones_never_move_the_robot(
         if kind in ("good", "bad"):
             next_ipoc[0] += 4
         addr = FOREIGN if kind == "foreign" else ROBOT
+        timer.fire()  # the reply to the expected packet is prepared before anything arrives
         link._on_datagram(dgram, addr)
         if kind == "foreign":
             assert len(tr.sent) == n_sent, "a foreign datagram was answered"
@@ -275,7 +308,7 @@ def test_one_answer_per_readable_ipoc_and_bad_ones_never_move_the_robot(
 
 
 def test_a_foreign_flood_is_counted_and_never_answered(caplog: pytest.LogCaptureFixture) -> None:
-    link, _ctl, tr, _ = running_link()
+    link, _ctl, tr, _, _timer = running_link()
     n0 = len(tr.sent)
     now_s = [0.0]
     link.log_clock = lambda: now_s[0]
@@ -317,7 +350,7 @@ def test_ipoc_beyond_63_bits_is_out_of_range(parse: Callable[[bytes], object]) -
 
 def test_superscript_ipoc_from_the_robot_is_counted_and_not_answered() -> None:
     """No IPOC that the robot's own rule would read: any answer would carry a made-up one."""
-    link, _ctl, tr, _ = running_link()
+    link, _ctl, tr, _, _timer = running_link()
     n0, malformed0 = len(tr.sent), link.counters.malformed
     link._on_datagram('<Rob TYPE="KUKA"><IPOC>²</IPOC></Rob>'.encode(), ROBOT)
     assert len(tr.sent) == n0
@@ -325,7 +358,7 @@ def test_superscript_ipoc_from_the_robot_is_counted_and_not_answered() -> None:
 
 
 def test_a_bad_packet_with_a_readable_ipoc_is_answered_with_hold_and_that_ipoc() -> None:
-    link, _ctl, tr, next_ipoc = running_link()
+    link, _ctl, tr, next_ipoc, _timer = running_link()
     n0 = len(tr.sent)
     link._on_datagram(rob(next_ipoc[0]).replace(b'X="1470.0000"', b'X="nan"'), ROBOT)
     assert len(tr.sent) == n0 + 1
@@ -339,7 +372,7 @@ def test_a_parser_bug_still_answers_the_robot_with_hold(monkeypatch: pytest.Monk
     def broken(_data: bytes) -> RobotPacket:
         raise IndexError("a bug")
 
-    link, _ctl, tr, _ = running_link()
+    link, _ctl, tr, _, _timer = running_link()
     monkeypatch.setattr(rsi, "parse_robot", broken)
     n0, malformed0 = len(tr.sent), link.counters.malformed
     link._on_datagram(rob(1004), ROBOT)

@@ -18,7 +18,7 @@ from rtctl.recording import FORMAT_LINE, RECORD_FIELDS, load_recording
 
 def row(i: int) -> tuple[object, ...]:
     vals: list[object] = [1000 + 4 * i, 10_000 * i, 0, "running", "cut", 0]
-    vals += [float(i)] * 6 + [math.nan] * 6 + [0.0] * 12 + [0, 100, i, -1]
+    vals += [float(i)] * 6 + [math.nan] * 6 + [0.0] * 12 + [0, 100, i, -1, "prepared"]
     return tuple(vals)
 
 
@@ -35,6 +35,7 @@ async def test_every_reader_reads_what_the_recorder_wrote(tmp_path: Path) -> Non
     cols = load_recording(f)
     assert tuple(cols) == RECORD_FIELDS
     assert cols["sp_x"][7] == 7.0 and math.isnan(cols["m_x"][7]) and cols["phase"][7] == "cut"
+    assert cols["reply"][7] == "prepared"
     assert scan_recording(f) == {"rows": 50, "torn": 0, "ipoc_holes": 0, "rsi_restarts_seen": 0}
     window = _recording_window(f, 0, 10**12)
     assert window["states"] == {"running/cut": 50} and window["processing_us"]["p50"] == 40.0
@@ -56,3 +57,13 @@ def test_another_format_is_refused_by_every_reader_naming_the_file(
     for read in (load_recording, scan_recording, lambda p: _recording_window(p, 0, 1)):
         with pytest.raises(InputError, match=rf"old\.csv:\d: {re.escape(says)}"):
             read(f)
+
+
+def test_a_recording_from_before_the_reply_column_still_reads(tmp_path: Path) -> None:
+    old_fields = [n for n in RECORD_FIELDS if n != "reply"]
+    f = tmp_path / "before.csv"
+    line = ",".join(str(v) for v in row(3)[:-1])
+    f.write_text(FORMAT_LINE + "\n" + ",".join(old_fields) + "\n" + line + "\n")
+    cols = load_recording(f)
+    assert "reply" not in cols and cols["ipoc"][0] == 1012 and cols["state"][0] == "running"
+    assert scan_recording(f)["rows"] == 1
