@@ -50,9 +50,10 @@ class RsiConfig:
     def __post_init__(self) -> None:
         if not 0 < self.listen_port < 65536:
             raise ConfigError(f"rsi.listen_port: must be 1..65535 (got {self.listen_port})")
-        if not 0.0 <= self.prepare_lead_ms < self.cycle_ms:
+        # The timer is set 1 ms before the lead (rtctl/prepared.py): both must fit in a cycle.
+        if not 0.0 <= self.prepare_lead_ms < self.cycle_ms - 1:
             raise ConfigError(
-                f"rsi.prepare_lead_ms: must be in [0, rsi.cycle_ms = {self.cycle_ms}) "
+                f"rsi.prepare_lead_ms: must be in [0, rsi.cycle_ms - 1 = {self.cycle_ms - 1}) "
                 f"(got {self.prepare_lead_ms})"
             )
 

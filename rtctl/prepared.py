@@ -41,6 +41,7 @@ from rtctl.drivers.rsi_protocol import ReplyBuilder, RobotPacket
 log = logging.getLogger(__name__)
 
 PHASE_GAIN = 0.05  # how fast the phase estimate follows the arrivals (per packet)
+TIMER_SLACK_NS = 1_000_000  # the event loop's timer granularity (see _schedule)
 # How replies are made, as the status and the recording name them: prepared, the fallbacks (see
 # above), and "off" for every reply with preparation switched off (rsi.prepare_lead_ms = 0).
 KINDS = (
@@ -169,7 +170,10 @@ class ReplyPreparer:
             return  # prepared already (this reply answered a repeated packet)
         if self._timer is not None:
             self._timer.cancel()
-        t_fire_ns = self._t_est_ns + self.cycle_ns - self.lead_ns
+        # asyncio's epoll wait rounds its timeout up to a whole millisecond, so a timer wakes up
+        # to 1 ms after its time (plus the wake-up): it is set TIMER_SLACK_NS earlier, and the
+        # preparation runs between lead and lead + 1 ms before the packet.
+        t_fire_ns = self._t_est_ns + self.cycle_ns - self.lead_ns - TIMER_SLACK_NS
         delay_s = max(0.0, (t_fire_ns - self.clock_ns()) / 1e9)
         self._timer = self._call_later(delay_s, self.prepare_now)
 

@@ -41,6 +41,8 @@ def test_values_are_read(tmp_path: Path) -> None:
         ("[tracker]\nbackend = 'laser'\n", "tracker.backend"),
         ("[api]\nmode = 0o666\n", "api.mode"),  # any local user could command the robot
         ("[api]\nmode = 660\n", "api.mode"),  # decimal: 0o1224
+        ("[rsi]\nprepare_lead_ms = 3.5\n", "rsi.prepare_lead_ms: must be in [0, rsi.cycle_ms - 1 = 3"),
+        ("[rsi]\nprepare_lead_ms = -1\n", "rsi.prepare_lead_ms"),
     ],
 )
 def test_bad_config_names_the_key(tmp_path: Path, text: str, needle: str) -> None:

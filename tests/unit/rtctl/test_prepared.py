@@ -239,8 +239,9 @@ def test_the_preparation_runs_the_lead_before_the_packet_is_due() -> None:
     for _ in range(3):
         rig.step(prepare=False)
     (h,) = [h for h in rig.timer.handles if not h.cancelled]
-    # After a reply at t_rx (the test's clock stands there): next packet due 4 ms later.
-    assert h.delay_s == pytest.approx((4.0 - Config().rsi.prepare_lead_ms) / 1000.0, abs=1e-9)
+    # After a reply at t_rx (the test's clock stands there): next packet due 4 ms later; the
+    # timer is set a millisecond earlier still, for the event loop's whole-millisecond waits.
+    assert h.delay_s == pytest.approx((4.0 - Config().rsi.prepare_lead_ms - 1.0) / 1000.0, abs=1e-9)
 
 
 def test_the_phase_follows_the_robot_and_ignores_jitter() -> None:
