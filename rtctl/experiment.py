@@ -20,6 +20,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import zlib
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field, replace
@@ -259,8 +260,10 @@ class _Session:
         return r
 
     def scan(self, name: str, surface: str = "current") -> str:
-        self.n += 0
-        r = self.cell.request("scan", name=name, surface=surface, seed=hash(name) % 10_000, timeout_s=30.0)
+        # The scanner's noise is seeded by the scan's name, the same in every run (hash() of a
+        # str is salted per process: the same experiment scanned differently each time).
+        seed = zlib.crc32(name.encode()) % 10_000
+        r = self.cell.request("scan", name=name, surface=surface, seed=seed, timeout_s=30.0)
         if "error" in r:
             raise RtctlError(f"cell scan: {r['error']}")
         return str(r["file"])

@@ -6,6 +6,9 @@ daemon's own refusals are tested in tests/unit/rtctl/test_production_limits.py a
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -60,3 +63,32 @@ def test_a_robot_that_never_comes_back_ends_the_pass_within_the_bound(tmp_path: 
     d = ScriptedDaemon([NOT_CONNECTED] * 5, connected=[True, False])
     with pytest.raises(RtctlError, match="did not connect"):
         _session(d, tmp_path, [])._start("planing", timeout_s=0.3)
+
+
+# One scan of the demo's, in a fresh interpreter; the cell records the request and prints its seed.
+_SEED_OF = """
+from pathlib import Path
+from rtctl.experiment import ExperimentConfig, _Session
+class Cell:
+    def request(self, cmd, **args):
+        print(args["seed"])
+        return {"file": "scan.xyz"}
+s = _Session(ExperimentConfig(workdir=Path(".")), cell=Cell(), daemon=None, work=Path("."))
+s.scan("uncompensated 4 mm")
+"""
+
+
+def test_a_scan_is_seeded_the_same_in_every_run() -> None:
+    # Three interpreters with different string hashing, as three runs of the demo have: the scan
+    # of the same name must see the same scanner noise, so that a rerun reproduces the table.
+    seeds = {
+        subprocess.run(
+            [sys.executable, "-c", _SEED_OF],
+            env={**os.environ, "PYTHONHASHSEED": str(h)},
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        for h in (1, 2, 3)
+    }
+    assert len(seeds) == 1 and seeds.pop().isdigit()
