@@ -270,14 +270,18 @@ class _Session:
 
 
 def _cut_segments(recording: Path) -> list[np.ndarray]:
-    """Per-cycle tracking error norm (mm) of each stretch of the recording in the cut phase."""
+    """Per-cycle tracking error norm (mm) of each stretch of the recording in the cut phase,
+    over the cycles that had a measurement."""
     cols = load_recording(recording)
     # Running only: once the path is done (or held) the phase still reads "cut" but no error is
     # measured against a setpoint.
     cut = (cols["phase"] == "cut") & (cols["state"] == "running")
     en = np.linalg.norm(np.stack([cols["e_x"], cols["e_y"], cols["e_z"]], axis=1), axis=1)
     edges = np.flatnonzero(np.diff(np.concatenate([[0], cut.astype(int), [0]])))
-    return [en[a:b] for a, b in zip(edges[::2], edges[1::2], strict=True)]
+    # A cycle without a tool pose (the estimate older than the staleness limit for one cycle
+    # after a stall, while the newest sample is fresh) records NaN: no error was measured, and
+    # it neither ends the stretch nor makes its RMS NaN (rtctl summary leaves them out alike).
+    return [en[a:b][~np.isnan(en[a:b])] for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
 def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = False) -> ThicknessResult:

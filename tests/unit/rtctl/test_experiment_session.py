@@ -12,10 +12,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from rtctl.errors import RtctlError
-from rtctl.experiment import ExperimentConfig, _Session
+from rtctl.experiment import ExperimentConfig, _cut_segments, _Session
+from rtctl.recording import HEADER
 
 NOT_CONNECTED = {"ok": False, "error": "refused to start: robot not connected (no RSI packets)"}
 
@@ -92,3 +94,21 @@ def test_a_scan_is_seeded_the_same_in_every_run() -> None:
         for h in (1, 2, 3)
     }
     assert len(seeds) == 1 and seeds.pop().isdigit()
+
+
+def test_a_cut_cycle_without_a_measurement_is_left_out_of_the_tracking_figure(tmp_path: Path) -> None:
+    # A stretch of 'running/cut' rows with 0.03 mm of error, one of them without a tool pose (the
+    # daemon records NaN then), then the path is done: the tracking RMS is that of the measured
+    # cycles, not NaN, and the unmeasured cycle does not split the cut in two.
+    f = tmp_path / "rec.csv"
+    rows = []
+    for i in range(10):
+        state, e_y = ("running", "nan" if i == 4 else "0.03") if i < 8 else ("done", "0.5")
+        zeros6 = ",".join(["0"] * 6)  # sp, m, then (after e) corr
+        errors = f"0,{e_y},0,0,0,0"
+        head = f"{1000 + 4 * i},{i},{i + 1},{state},cut,0"
+        rows.append(f"{head},{zeros6},{zeros6},{errors},{zeros6},0,100,{i},0,prepared")
+    f.write_text(HEADER + "\n".join(rows) + "\n")
+    (seg,) = _cut_segments(f)
+    assert seg.size == 7
+    assert float(np.sqrt(np.mean(seg**2))) == pytest.approx(0.03)
