@@ -269,7 +269,11 @@ def bench_daemon(work: Path, args: argparse.Namespace, bound_s: float) -> dict[s
         cell = CellProcess(work, port, max_seconds=bound_s)
         _fifo(cell, FIFO_ROBOT if args.fifo else None)
         stack.enter_context(cell)
-        daemon = DaemonProcess(work, port, cell.tracker_port, "--path", str(args.path), max_seconds=bound_s)
+        lead = args.prepare_lead_ms
+        config = {"rsi": {"prepare_lead_ms": lead}} if lead is not None else None
+        daemon = DaemonProcess(
+            work, port, cell.tracker_port, "--path", str(args.path), max_seconds=bound_s, config=config
+        )
         if args.loop == "uvloop":
             _as_uvloop(daemon)
         _fifo(daemon, FIFO_SENSOR if args.fifo else None)
@@ -338,6 +342,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--fifo",
         action="store_true",
         help=f"as deployed: target SCHED_FIFO {FIFO_SENSOR}, robot emulator {FIFO_ROBOT} (root/CAP_SYS_NICE)",
+    )
+    parser.add_argument(
+        "--prepare-lead-ms",
+        type=float,
+        default=None,
+        help="the daemon's rsi.prepare_lead_ms (reply first; 0: on arrival; default: the config's, 1.0)",
     )
     parser.add_argument("--targets", choices=("both", "daemon", "echo"), default="both")
     parser.add_argument("--path", type=Path, help="path the daemon runs in a loop (default: thesis cut)")

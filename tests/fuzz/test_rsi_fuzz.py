@@ -240,7 +240,7 @@ def running_link() -> tuple[RsiLink, Controller, FakeTransport, list[int], Timer
     tr = FakeTransport()
     link._transport = tr  # type: ignore[assignment,unused-ignore]
     timer = Timer()
-    prep = ReplyPreparer(ctl, link.builder, cfg.rsi.prepare_lead_ms, timer)  # type: ignore[arg-type]
+    prep = ReplyPreparer(ctl, link.builder, 1.0, timer)  # reply-first at its 1 ms lead  # type: ignore[arg-type]
     link.handler, link.prepared, link.after_reply = prep.compute, prep, prep.after_reply
     ipoc = 1000
     for _ in range(MIN_SESSION_CYCLES):  # a steady RSI session: motion may start

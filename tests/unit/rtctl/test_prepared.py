@@ -29,6 +29,9 @@ START = np.array([1470.0, -25.0, 830.0, 0.0, 0.0, 180.0])
 ZERO6 = (0.0,) * 6
 
 
+LEAD_MS = 1.0  # reply-first's lead, as the default rsi.prepare_lead_ms (the tests hold it fixed)
+
+
 class Handle:
     def __init__(self, delay_s: float, fn: object) -> None:
         self.delay_s, self.fn, self.cancelled = delay_s, fn, False
@@ -80,9 +83,7 @@ class Rig:
         self.dut = Side(cfg, self.t_ns)
         r = cfg.rsi
         builder = builder_for(r.sentype, r.correction, r.cartesian_element, r.joint_element, False, None)
-        self.prep = ReplyPreparer(
-            self.dut.ctl, builder, r.prepare_lead_ms, self.timer, clock_ns=lambda: self.t_ns[0]
-        )
+        self.prep = ReplyPreparer(self.dut.ctl, builder, LEAD_MS, self.timer, clock_ns=lambda: self.t_ns[0])
         self.builder = builder
         self.ipoc = 1_000_000
         self.delay = 0
@@ -241,7 +242,7 @@ def test_the_preparation_runs_the_lead_before_the_packet_is_due() -> None:
     (h,) = [h for h in rig.timer.handles if not h.cancelled]
     # After a reply at t_rx (the test's clock stands there): next packet due 4 ms later; the
     # timer is set a millisecond earlier still, for the event loop's whole-millisecond waits.
-    assert h.delay_s == pytest.approx((4.0 - Config().rsi.prepare_lead_ms - 1.0) / 1000.0, abs=1e-9)
+    assert h.delay_s == pytest.approx((4.0 - LEAD_MS - 1.0) / 1000.0, abs=1e-9)
 
 
 def test_the_phase_follows_the_robot_and_ignores_jitter() -> None:
