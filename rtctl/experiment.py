@@ -408,9 +408,10 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
             c.holds = s.holds - h0
             time.sleep(0.3)  # the recorder flushes every 0.1 s: the cut's last cycles are on disk
             seg = _cut_segments(daemon.recording())[-1]  # the cut phase just finished
-            c.tracking_rms_mm = float(np.sqrt(np.mean(seg**2)))
-            c.tracking_max_mm = float(seg.max())
-            c.tracking_trace_mm = seg[:: max(1, seg.size // 400)].round(4).tolist()
+            if seg.size:  # else no cycle of it had a tool pose: no tracking figure (None)
+                c.tracking_rms_mm = float(np.sqrt(np.mean(seg**2)))
+                c.tracking_max_mm = float(seg.max())
+                c.tracking_trace_mm = seg[:: max(1, seg.size // 400)].round(4).tolist()
             end_y = float(path.commanded_mm_deg[-1, 1])  # where the cut left the tool
             robust(retract_path(end_y, k, cfg.step_mm), "retract", lambda: None)
             c.scan_file = s.scan(f"milled-{t:g}mm-{strategy.replace(' ', '')}")

@@ -112,3 +112,9 @@ def test_a_cut_cycle_without_a_measurement_is_left_out_of_the_tracking_figure(tm
     (seg,) = _cut_segments(f)
     assert seg.size == 7
     assert float(np.sqrt(np.mean(seg**2))) == pytest.approx(0.03)
+    # A last stretch (after a hold) with no measured cycle is there, and empty: no figure.
+    blind = rows[4]  # running/cut, NaN error
+    hold = rows[0].replace(",running,", ",hold,")
+    f.write_text(HEADER + "\n".join([*rows, hold, blind]) + "\n")
+    segs = _cut_segments(f)
+    assert [s.size for s in segs] == [7, 0]
