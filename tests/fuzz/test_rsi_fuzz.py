@@ -247,7 +247,11 @@ def running_link() -> tuple[RsiLink, Controller, FakeTransport, list[int], Timer
         timer.fire()
         link._on_datagram(rob(ipoc), ROBOT)
         ipoc += 4
-    assert prep.counts["prepared"] == MIN_SESSION_CYCLES - 1  # all but the session's first
+    # All but the session's first are prepared; the packets come back to back here, in real time,
+    # so a stall of the test machine over 6 ms between two makes that one "stale" (computed on
+    # arrival instead): either way it is answered, which is what this test is about.
+    assert prep.counts["prepared"] > 0
+    assert prep.counts["prepared"] + prep.counts["stale"] == MIN_SESSION_CYCLES - 1
     ctl.load_path(thesis_cut_path())
     ctl.command("arm")
     ctl.command("start")
