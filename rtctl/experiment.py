@@ -180,6 +180,11 @@ class HeldCut(RtctlError):
     """The daemon held the robot during a cut: redo it (the part is restored first)."""
 
 
+def _robot_restarted(status: dict[str, Any]) -> bool:
+    """The daemon's fault is the robot's RSI restart (an unacknowledged ``rsi_restart`` alarm)."""
+    return any(a.get("code") == "rsi_restart" and not a.get("acked") for a in status.get("alarms") or [])
+
+
 class _Session:
     """One cell (with the plate) and one daemon; runs paths through the daemon's API."""
 
@@ -221,6 +226,17 @@ class _Session:
                 if not r.get("ok"):
                     raise RtctlError(f"{label}: resume refused: {r.get('error')}")
                 continue
+            if st["state"] == "fault" and _robot_restarted(st) and self.holds < 50:
+                # The robot's RSI timed out (its Timeout: late replies in a row, on a busy
+                # machine) and its program switched RSI on again; the daemon faults, as it must,
+                # with the tool wherever it stopped.  The operator's answer: acknowledge, back off
+                # and redo the pass, as for a held cut.
+                self.holds += 1
+                self.cfg.progress(
+                    f"    {label}: the robot restarted RSI; acknowledged, the pass will be redone"
+                )
+                self.daemon.api("ack")
+                raise HeldCut("robot restarted RSI")
             if st["state"] in ("fault", "hold", "idle"):
                 raise RtctlError(f"{label}: daemon {st['state']}: {st.get('alarms')}")
             p = float(st.get("progress") or 0.0)
@@ -352,13 +368,21 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
         s.part("reset")
 
         def back_off() -> None:
-            """From wherever the tool stopped: off the wall (−Y), then back in front of the plate."""
-            x, y = (float(v) for v in cell.request("pose")["commanded"][:2])
-            pts = [(x, y), (x, -16.0)] if y > -15.5 else [(x, y)]
-            if abs(x - nominal_x0) > 0.5:
-                pts.append((nominal_x0, -16.0))
-            if len(pts) > 1:
-                s.run(_pose_path(pts, travel_mm_s(cfg.step_mm) * 60.0 / k, "back off"), "retract")
+            """From wherever the tool stopped: off the wall (−Y), then back in front of the plate;
+            from where it stopped again if the back-off itself is interrupted."""
+            for _ in range(3):
+                x, y = (float(v) for v in cell.request("pose")["commanded"][:2])
+                pts = [(x, y), (x, -16.0)] if y > -15.5 else [(x, y)]
+                if abs(x - nominal_x0) > 0.5:
+                    pts.append((nominal_x0, -16.0))
+                if len(pts) == 1:
+                    return
+                try:
+                    s.run(_pose_path(pts, travel_mm_s(cfg.step_mm) * 60.0 / k, "back off"), "retract")
+                    return
+                except HeldCut:
+                    continue
+            raise RtctlError("back off: interrupted three times")
 
         def robust(path: ToolPath, label: str, redo: Callable[[], object]) -> float:
             """Run a pass; if the daemon holds it (a stale tracker sample on a busy machine), stop,
@@ -372,7 +396,7 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                     if label == "retract":
                         return 0.0  # backing off was the retract
                     redo()
-            raise AssertionError("unreachable")
+            raise RtctlError(f"{label}: interrupted three times (the robot's RSI restarted)")
 
         robust(thesis_cut_path(0.0, PLANING_FEED_MM_MIN), "planing", lambda: s.part("reset"))
         robust(retract_path(y0 - cfg.desired_doc_mm, k, cfg.step_mm), "retract", lambda: None)

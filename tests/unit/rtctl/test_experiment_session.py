@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from rtctl.errors import RtctlError
-from rtctl.experiment import ExperimentConfig, _cut_segments, _Session
+from rtctl.examples import thesis_cut_path
+from rtctl.experiment import ExperimentConfig, HeldCut, _cut_segments, _Session
 from rtctl.recording import HEADER
 
 NOT_CONNECTED = {"ok": False, "error": "refused to start: robot not connected (no RSI packets)"}
@@ -118,3 +119,42 @@ def test_a_cut_cycle_without_a_measurement_is_left_out_of_the_tracking_figure(tm
     f.write_text(HEADER + "\n".join([*rows, hold, blind]) + "\n")
     segs = _cut_segments(f)
     assert [s.size for s in segs] == [7, 0]
+
+
+class FaultingDaemon:
+    """Starts the pass, then faults with ``alarm`` (as the daemon does when the robot restarts RSI)."""
+
+    def __init__(self, alarm: str) -> None:
+        self.alarm = alarm
+        self.calls: list[str] = []
+
+    def api(self, cmd: str, **_args: Any) -> dict[str, Any]:
+        self.calls.append(cmd)
+        if cmd == "status":
+            acked = "ack" in self.calls
+            alarms = [{"code": self.alarm, "message": "robot restarted RSI mid-path", "acked": acked}]
+            return {
+                "robot_connected": True,
+                "tracker": {"connected": True},
+                "state": "fault",
+                "phase": "none",
+                "alarms": alarms,
+            }
+        return {"ok": True}
+
+
+def test_a_pass_the_robot_interrupted_by_restarting_rsi_is_acknowledged_and_redone(tmp_path: Path) -> None:
+    d = FaultingDaemon("rsi_restart")
+    said: list[str] = []
+    s = _session(d, tmp_path, said)  # type: ignore[arg-type]
+    with pytest.raises(HeldCut):
+        s.run(thesis_cut_path(), "planing")
+    assert d.calls[-1] == "ack" and s.holds == 1
+    assert "planing: the robot restarted RSI" in said[-1]
+
+
+def test_any_other_fault_ends_the_pass_and_names_the_alarm(tmp_path: Path) -> None:
+    d = FaultingDaemon("correction_limit")
+    with pytest.raises(RtctlError, match=r"planing: daemon fault: .*correction_limit") as e:
+        _session(d, tmp_path, []).run(thesis_cut_path(), "planing")
+    assert not isinstance(e.value, HeldCut) and "ack" not in d.calls
