@@ -217,7 +217,7 @@ class _Session:
                 self.holds += 1
                 alarm = (st.get("alarms") or [{}])[-1].get("message", "")
                 if redo_on_hold:
-                    self.cfg.progress(f"    {label}: HOLD ({alarm}); the cut will be redone")
+                    self.cfg.progress(f"    {label}: HOLD ({alarm}); the pass will be redone")
                     self.daemon.api("stop")
                     raise HeldCut(alarm)
                 self.cfg.progress(f"    {label}: HOLD ({alarm}); resuming")
@@ -255,7 +255,9 @@ class _Session:
         On a busy machine the robot's RSI can time out (100 late replies in a row, the robot's
         Timeout) between two passes; its program calls RSI_ON again a second later.  Meanwhile
         the daemon refuses the start ("robot not connected"), as it must, and the operator presses
-        start again once the robot is back.  Any refusal while the robot is connected is final.
+        start again once the robot is back.  A stalled tracker stream (its newest sample older
+        than the staleness limit) is refused the same way and tried again a moment later.  Any
+        other refusal is final.
         """
         deadline = time.monotonic() + timeout_s
         while True:
@@ -265,9 +267,13 @@ class _Session:
             r = self.daemon.api("start")
             if r.get("ok"):
                 return
-            if self.daemon.api("status")["robot_connected"] or time.monotonic() > deadline:
-                raise RtctlError(f"daemon refused start for {label}: {r.get('error')}")
-            self.cfg.progress(f"    {label}: start refused ({r.get('error')}); again once the robot is back")
+            error = str(r.get("error"))
+            stale = "tracker sample is stale" in error
+            if (not stale and self.daemon.api("status")["robot_connected"]) or time.monotonic() > deadline:
+                raise RtctlError(f"daemon refused start for {label}: {error}")
+            self.cfg.progress(f"    {label}: start refused ({error}); trying again")
+            if stale:
+                time.sleep(0.2)
 
     def part(self, action: str, name: str = "default") -> dict[str, Any]:
         r = self.cell.request("part", action=action, name=name)
@@ -369,8 +375,13 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
 
         def back_off() -> None:
             """From wherever the tool stopped: off the wall (−Y), then back in front of the plate;
-            from where it stopped again if the back-off itself is interrupted."""
-            for _ in range(3):
+            from where it stopped again if the back-off itself is held or interrupted.
+
+            A held back-off is started afresh rather than resumed: at travel speed on a stalling
+            tracker the feedback's push off the nominal path grows across resumes up to the ±3 mm
+            limit (seen as a correction_limit fault), and a new path starts from the commanded pose.
+            """
+            for attempt in range(3):
                 x, y = (float(v) for v in cell.request("pose")["commanded"][:2])
                 pts = [(x, y), (x, -16.0)] if y > -15.5 else [(x, y)]
                 if abs(x - nominal_x0) > 0.5:
@@ -378,7 +389,8 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                 if len(pts) == 1:
                     return
                 try:
-                    s.run(_pose_path(pts, travel_mm_s(cfg.step_mm) * 60.0 / k, "back off"), "retract")
+                    path = _pose_path(pts, travel_mm_s(cfg.step_mm) * 60.0 / k, "back off")
+                    s.run(path, "retract", redo_on_hold=attempt < 2)
                     return
                 except HeldCut:
                     continue

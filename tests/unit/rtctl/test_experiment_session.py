@@ -54,6 +54,14 @@ def test_a_start_refused_while_the_robot_restarts_rsi_is_tried_again_when_it_is_
     assert len(said) == 1 and "planing: start refused (refused to start: robot not connected" in said[0]
 
 
+def test_a_start_refused_on_a_stale_tracker_sample_is_tried_again(tmp_path: Path) -> None:
+    # A stalled tracker stream, with the robot connected all along: the operator presses again.
+    stale = {"ok": False, "error": "refused to start: tracker sample is stale (33.0 ms old)"}
+    d = ScriptedDaemon([stale, stale, {"ok": True}], connected=[True])
+    _session(d, tmp_path, [])._start("planing")
+    assert d.calls.count("start") == 3
+
+
 def test_a_refusal_with_the_robot_connected_is_final_and_named(tmp_path: Path) -> None:
     refused = {"ok": False, "error": "refused to start: spindle not at speed"}
     d = ScriptedDaemon([refused, {"ok": True}], connected=[True])
