@@ -408,7 +408,7 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                     if label == "retract":
                         return 0.0  # backing off was the retract
                     redo()
-            raise RtctlError(f"{label}: interrupted three times (the robot's RSI restarted)")
+            raise RtctlError(f"{label}: held or interrupted three times (the last by an RSI restart)")
 
         robust(thesis_cut_path(0.0, PLANING_FEED_MM_MIN), "planing", lambda: s.part("reset"))
         robust(retract_path(y0 - cfg.desired_doc_mm, k, cfg.step_mm), "retract", lambda: None)
