@@ -66,6 +66,7 @@ class Alarm:
 class CycleStats:
     cycles: int = 0
     repeats: int = 0  # packets with the IPOC of the one before (answered "stay still")
+    lost_steps_redone: int = 0  # path steps the robot got too late, sent again (_undo_lost)
     err_norm_mm: float = float("nan")
 
 
@@ -81,6 +82,16 @@ class _Result:
     state: State
     phase: Phase
     sp: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class _PathStep:
+    """Where the path was before one running cycle moved it on: what a reply the robot got too
+    late (and so never applied) is undone to."""
+
+    motion: dict[str, object]  # MotionSequencer.save()
+    sp_prev: np.ndarray
+    pid: tuple[tuple[float, float | None, bool], ...]
 
 
 @dataclass(frozen=True, slots=True)
@@ -172,6 +183,7 @@ class Controller:
     def command(self, name: str) -> None:
         """arm / start / hold / resume / stop / ack, with their preconditions."""
         self._drop_prepared()
+        self.rsi.seal()  # a late reply from before a command is not undone across it
         target = next_state(self.state, name)
         if name == "arm" and self.path is None:
             raise SafetyError("no path loaded")
@@ -358,8 +370,9 @@ class Controller:
         now = t_rx_ns / 1e9
         self._drop_prepared()  # the link discards a prepared reply it does not send; this is sure
         self._packet_in(pkt, now)
+        step = self._path_step()
         r = self._compute(now, self._rsol)
-        out = self._send_out(r.delta, self.last_q_deg)
+        out = self._send_out(r.delta, self.last_q_deg, step if r.state is State.RUNNING else None)
         self._record_row(pkt.ipoc, t_rx_ns, r, out, reply)
         return out
 
@@ -395,7 +408,10 @@ class Controller:
         assert self._outstanding is p, "a prepared reply was sent after it was dropped"
         self._outstanding = None
         self._packet_in(pkt, t_rx_ns / 1e9)
-        self.rsi.sent(p.result.delta)
+        state, motion, sp_prev, pid = p.saved[0], p.saved[6], p.saved[4], p.saved[7]
+        running = state is State.RUNNING and p.result.state is State.RUNNING
+        step = _PathStep(motion, sp_prev, pid) if running else None  # type: ignore[arg-type]
+        self.rsi.sent(p.result.delta, step)
         self._last_delta = p.result.delta
         self._record_row(pkt.ipoc, t_rx_ns, p.result, p.out, "prepared")
 
@@ -447,6 +463,34 @@ class Controller:
             self._check_session()
         self._rsol = np.array(pkt.rsol) if pkt.rsol is not None else None
         self.last_q_deg = pkt.aspos if pkt.aspos is not None else pkt.aipos
+        if rsi.lost:
+            self._undo_lost(rsi.lost)
+
+    def _path_step(self) -> _PathStep | None:
+        """The path as it is before this cycle, if the cycle may move it on (RUNNING)."""
+        if self.state is not State.RUNNING:
+            return None
+        return _PathStep(self.motion.save(), self.sp_prev, self.pid.save())
+
+    def _undo_lost(self, lost: list[object]) -> None:
+        """Replies the robot got too late never moved it: the path waits for it.
+
+        The robot stood still for those cycles (C is already taken back, RsiSession), so the
+        setpoint, the feed-forward's reference and the PID go back to before the oldest of them,
+        and the next reply sends the first lost step again.  Left to run on, the setpoint would be
+        those cycles' steps ahead of the robot: with feedback the PID would chase the gap (its
+        integral overshooting), and a stall of 25 cycles at 18 mm/s puts the robot 1.8 mm behind,
+        most of the way to the ±3 mm limit off the nominal path.  Only a stretch of running
+        cycles is undone; one that held, retracted or ended is left as it was.
+        """
+        if self.state is not State.RUNNING or not all(isinstance(s, _PathStep) for s in lost):
+            return
+        first = lost[0]
+        assert isinstance(first, _PathStep)
+        self.motion.restore(first.motion)
+        self.sp_prev = first.sp_prev
+        self.pid.restore(first.pid)
+        self.stats.lost_steps_redone += len(lost)
 
     def _compute(self, now: float, rsol: np.ndarray | None) -> _Result:
         """This cycle's increment and what the recording says about it; ``now``: the packet's
@@ -478,10 +522,13 @@ class Controller:
         self.stats.err_norm_mm = float(np.linalg.norm(err[:3]))
         return _Result(delta, meas, err, sample, now, self.state, self.phase, self.sp)
 
-    def _send_out(self, delta: np.ndarray, q: tuple[float, ...] | None) -> tuple[float, ...]:
-        """Account for the increment and turn it into the reply's values for the RSI mode."""
+    def _send_out(
+        self, delta: np.ndarray, q: tuple[float, ...] | None, step: _PathStep | None = None
+    ) -> tuple[float, ...]:
+        """Account for the increment and turn it into the reply's values for the RSI mode;
+        ``step``: where the path was before this cycle (None: the cycle did not run the path)."""
         rsi = self.rsi
-        rsi.sent(delta)
+        rsi.sent(delta, step)
         self._last_delta = delta
         if self._joint:
             dq = np.zeros(6)

@@ -48,9 +48,12 @@ class RsiSession:
         # Smallest IPOC step of the session: the robot's cycle in ms (a lost packet only makes a
         # step larger).  The one robot-side RSI setting its packets reveal; see cycle_mismatch.
         self.min_ipoc_step: int | None = None
-        # Increments sent, newest last: a late reply's increment is never applied by the robot (it
-        # says so by raising <Delay>), so it is taken back out of C (_forget_lost), in either mode.
-        self._sent: deque[np.ndarray] = deque(maxlen=32)
+        # Increments sent, newest last, each with the caller's note of how to undo its cycle: a
+        # late reply's increment is never applied by the robot (it says so by raising <Delay>), so
+        # it is taken back out of C (_forget_lost), in either mode.
+        self._sent: deque[tuple[np.ndarray, object]] = deque(maxlen=32)
+        # The notes of the increments this packet's <Delay> took back, oldest first.
+        self.lost: list[object] = []
         self.restarts = 0  # sessions after the first
         self.last_rx_mono_s = 0.0
         self.last_delay = 0  # the robot's <Delay>: replies it got too late, this session
@@ -59,6 +62,7 @@ class RsiSession:
         """Account for one packet; True if it opened a new session (C is then zero)."""
         self.last_rx_mono_s = now_s
         prev_delay, self.last_delay = self.last_delay, pkt.delay or 0
+        self.lost = []
         last = self.last_ipoc
         new = last is None or pkt.ipoc <= last or pkt.ipoc - last > RSI_RESTART_GAP_MS
         if new:
@@ -84,11 +88,20 @@ class RsiSession:
         self.total = np.zeros(6)
         self.total_joint_deg = np.zeros(6)
 
-    def sent(self, delta: np.ndarray) -> None:
-        """This cycle's Cartesian increment went out: the robot adds it to C (if it is in time)."""
+    def sent(self, delta: np.ndarray, note: object = None) -> None:
+        """This cycle's Cartesian increment went out: the robot adds it to C (if it is in time).
+
+        ``note`` comes back in :attr:`lost` if the robot says the reply was late: what the caller
+        needs to undo the cycle (the controller puts the path back where it was).
+        """
         self.total += delta
         if self.cartesian:
-            self._sent.append(delta)
+            self._sent.append((delta, note))
+
+    def seal(self) -> None:
+        """The cycles sent so far can no longer be undone (an operator command came between):
+        their increments are still taken back if late, but without their notes."""
+        self._sent = deque(((d, None) for d, _ in self._sent), maxlen=self._sent.maxlen)
 
     def take_back(self, delta: np.ndarray) -> None:
         """A joint-mode increment not sent after all (no joint angles to convert it)."""
@@ -105,7 +118,9 @@ class RsiSession:
         if not self.cartesian:
             return
         for _ in range(min(max(n_late, 0), len(self._sent))):
-            self.total -= self._sent.pop()
+            delta, note = self._sent.pop()
+            self.total -= delta
+            self.lost.insert(0, note)
 
     @property
     def just_steady(self) -> bool:

@@ -148,6 +148,60 @@ def test_without_feedback_increments_the_robot_dropped_are_made_up() -> None:
     assert np.allclose(ctl.total, robot.commanded - START, atol=1e-9)  # C is what the robot applied
 
 
+@pytest.mark.parametrize("feedback", [True, False])
+def test_a_run_of_late_replies_holds_the_path_back_not_the_robot(feedback: bool) -> None:
+    """20 replies in a row reach the robot too late (a stalled PC): it stands still for them, and
+    the path waits for it instead of running 20 steps ahead, which feedback would then chase."""
+    ctl, _tr, robot = make(feedback=feedback)
+    start_example_path(ctl, robot)
+    while ctl.phase is not Phase.CUT:
+        robot.step()
+
+    def worst_off_path_mm(cycles: int) -> float:
+        worst = 0.0
+        for _ in range(cycles):
+            robot.step()
+            worst = max(worst, float(np.abs(robot.commanded - ctl.sp)[:3].max()))
+        return worst
+
+    before_mm = worst_off_path_mm(200)  # the feedback's own lead, and the step in flight
+    assert ctl.state is State.RUNNING
+    assert ctl.path is not None
+    step_mm = ctl.path.feed_mm_min / 60.0 * ctl.cfg.control.feed_scale * ctl.dt_s  # 0.055 mm
+    progress = ctl.progress
+    for _ in range(20):
+        robot.drop_next = True
+        robot.step()
+    after_mm = worst_off_path_mm(200)
+    # No further off the path than before (run on, the setpoint would be 20 steps ahead).
+    assert after_mm <= before_mm + 1e-3, (after_mm, before_mm, 20 * step_mm)
+    assert robot.late == 20 and ctl.stats.lost_steps_redone == 20
+    # The path moved on by the 200 cycles the robot applied, not by 220.
+    duration_s = ctl.motion._traj.duration_s  # type: ignore[union-attr]
+    assert ctl.progress - progress == pytest.approx(200 * 0.004 / duration_s, rel=1e-6)
+    run_to_end(ctl, robot)
+    assert ctl.state is State.DONE
+    end = thesis_cut_path().commanded_mm_deg[-1, :3]
+    assert np.allclose(robot.commanded[:3], end, atol=0.02)
+
+
+def test_a_late_reply_across_an_operator_command_is_not_undone() -> None:
+    ctl, _tr, robot = make()
+    start_example_path(ctl, robot)
+    while ctl.phase is not Phase.CUT:
+        robot.step()
+    for _ in range(100):  # up to the cut's feed
+        robot.step()
+    robot.drop_next = True
+    robot.step()
+    ctl.command("hold")  # between the late reply and the packet that says so
+    ctl.command("resume")
+    sp = ctl.sp.copy()
+    robot.step()  # Delay +1: C is taken back, but the path is not put back across the resume
+    assert ctl.stats.lost_steps_redone == 0
+    assert np.linalg.norm(ctl.sp[:3] - sp[:3]) > 0.01  # moved on from where it was
+
+
 def test_feedback_removes_a_static_robot_error_and_follows_the_path() -> None:
     ctl, _tr, robot = make()
     robot.error = np.array([0.6, -0.5, 0.5, 0.0, 0.0, 0.0])

@@ -102,9 +102,11 @@ class Rig:
         ipoc_step: int = 4,
         between: object = None,
         samples: bool = True,
+        late_reply: bool = False,
     ) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """One cycle: samples of the tool, the preparation (if the timer is let fire), anything
-        ``between`` (a callable on both controllers), then the packet, ``late_ns`` late."""
+        ``between`` (a callable on both controllers), then the packet, ``late_ns`` late;
+        ``late_reply``: the reply reaches the robot too late (not applied, counted in Delay)."""
         self.ipoc += ipoc_step
         for side in (self.ref, self.dut):
             if samples:
@@ -118,6 +120,9 @@ class Rig:
         out_ref = self.ref.ctl.cycle(self.packet(self.ref, self.ipoc), self.t_ns[0])
         out_dut = self._link(self.packet(self.dut, self.ipoc), self.t_ns[0])
         self.t_ns[0] -= late_ns  # the robot's clock does not move with one late packet
+        if late_reply:
+            self.delay += 1
+            return out_ref, out_dut
         for side, out in ((self.ref, out_ref), (self.dut, out_dut)):
             if self.mode == "relative":
                 side.commanded = side.commanded + np.array(out)
@@ -201,6 +206,20 @@ def test_every_fallback_gives_the_packet_the_reply_it_would_have_got(mode: str) 
     counts = reply_counts(rig.prep.counts, rig.dut.ctl.stats.cycles)
     assert set(counts) == set(KINDS) and sum(counts.values()) == rig.dut.ctl.stats.cycles
     assert [counts[k] for k in ("early", "stale", "ipoc", "delay", "changed")] == [1, 1, 1, 1, 2]
+
+
+def test_a_prepared_reply_the_robot_got_too_late_is_undone_like_one_computed_on_arrival() -> None:
+    rig = Rig()
+    rig.into_the_cut()
+    for _ in range(100):
+        rig.step()
+    for _ in range(3):  # three prepared replies in a row come too late
+        assert same(*rig.step(late_reply=True))
+    outs = [rig.step() for _ in range(50)]
+    assert all(same(r, d) for r, d in outs)
+    assert rig.dut.ctl.stats.lost_steps_redone == rig.ref.ctl.stats.lost_steps_redone == 3
+    assert np.array_equal(rig.dut.ctl.sp, rig.ref.ctl.sp)
+    assert np.array_equal(rig.dut.commanded, rig.ref.commanded)
 
 
 def test_a_late_timer_never_prepares_for_a_packet_already_answered() -> None:
