@@ -202,7 +202,7 @@ class _Session:
             r = self.daemon.api(cmd, **extra)
             if not r.get("ok"):
                 raise RtctlError(f"daemon refused {cmd} for {label}: {r.get('error')}")
-        self._start(label)
+        self._press("start", label)
         last_report = -1.0
         deadline = t0 + timeout_s
         while time.monotonic() < deadline:
@@ -222,9 +222,7 @@ class _Session:
                     raise HeldCut(alarm)
                 self.cfg.progress(f"    {label}: HOLD ({alarm}); resuming")
                 time.sleep(0.3)
-                r = self.daemon.api("resume")
-                if not r.get("ok"):
-                    raise RtctlError(f"{label}: resume refused: {r.get('error')}")
+                self._press("resume", label)
                 continue
             if st["state"] == "fault" and _robot_restarted(st) and self.holds < 50:
                 # The robot's RSI timed out (its Timeout: late replies in a row, on a busy
@@ -249,8 +247,8 @@ class _Session:
             time.sleep(0.2)
         raise RtctlError(f"{label}: not done after {timeout_s:.0f} s")
 
-    def _start(self, label: str, timeout_s: float = 30.0) -> None:
-        """Start the armed path, again after the robot's RSI session is back if it was down.
+    def _press(self, cmd: str, label: str, timeout_s: float = 30.0) -> None:
+        """Start (or resume) the path, again after the robot's RSI session is back if it was down.
 
         On a busy machine the robot's RSI can time out (100 late replies in a row, the robot's
         Timeout) between two passes; its program calls RSI_ON again a second later.  Meanwhile
@@ -264,14 +262,15 @@ class _Session:
             # Connected before and after a refusal: it was not the robot's RSI (its restart
             # takes a second, never the few milliseconds between these calls).
             _wait_connected(self.daemon, timeout_s=max(1.0, deadline - time.monotonic()))
-            r = self.daemon.api("start")
+            r = self.daemon.api(cmd)
             if r.get("ok"):
                 return
             error = str(r.get("error"))
+            # The daemon's refusal names its reason in words only (rtctl.control.start_blocker).
             stale = "tracker sample is stale" in error
             if (not stale and self.daemon.api("status")["robot_connected"]) or time.monotonic() > deadline:
-                raise RtctlError(f"daemon refused start for {label}: {error}")
-            self.cfg.progress(f"    {label}: start refused ({error}); trying again")
+                raise RtctlError(f"daemon refused {cmd} for {label}: {error}")
+            self.cfg.progress(f"    {label}: {cmd} refused ({error}); trying again")
             if stale:
                 time.sleep(0.2)
 
