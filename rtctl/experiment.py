@@ -380,7 +380,10 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
             tracker the feedback's push off the nominal path grows across resumes up to the ±3 mm
             limit (seen as a correction_limit fault), and a new path starts from the commanded pose.
             """
-            for attempt in range(3):
+            # A back-off is a few seconds in air: on a stalling machine it is simply tried again
+            # (six times: a cut is redone at most three times, each after one back-off).
+            tries = 6
+            for attempt in range(tries):
                 x, y = (float(v) for v in cell.request("pose")["commanded"][:2])
                 pts = [(x, y), (x, -16.0)] if y > -15.5 else [(x, y)]
                 if abs(x - nominal_x0) > 0.5:
@@ -389,11 +392,11 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                     return
                 try:
                     path = _pose_path(pts, travel_mm_s(cfg.step_mm) * 60.0 / k, "back off")
-                    s.run(path, "retract", redo_on_hold=attempt < 2)
+                    s.run(path, "retract", redo_on_hold=attempt < tries - 1)
                     return
                 except HeldCut:
                     continue
-            raise RtctlError("back off: interrupted three times")
+            raise RtctlError(f"back off: interrupted {tries} times")
 
         def robust(path: ToolPath, label: str, redo: Callable[[], object]) -> float:
             """Run a pass; if the daemon holds it (a stale tracker sample on a busy machine), stop,
