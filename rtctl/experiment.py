@@ -202,7 +202,7 @@ class _Session:
             r = self.daemon.api(cmd, **extra)
             if not r.get("ok"):
                 raise RtctlError(f"daemon refused {cmd} for {label}: {r.get('error')}")
-        self._press("start", label)
+        self._start(label)
         last_report = -1.0
         deadline = t0 + timeout_s
         while time.monotonic() < deadline:
@@ -222,7 +222,7 @@ class _Session:
                     raise HeldCut(alarm)
                 self.cfg.progress(f"    {label}: HOLD ({alarm}); resuming")
                 time.sleep(0.3)
-                self._press("resume", label)
+                self._resume(label)
                 continue
             if st["state"] == "fault" and _robot_restarted(st) and self.holds < 50:
                 # The robot's RSI timed out (its Timeout: late replies in a row, on a busy
@@ -247,8 +247,25 @@ class _Session:
             time.sleep(0.2)
         raise RtctlError(f"{label}: not done after {timeout_s:.0f} s")
 
-    def _press(self, cmd: str, label: str, timeout_s: float = 30.0) -> None:
-        """Start (or resume) the path, again after the robot's RSI session is back if it was down.
+    def _resume(self, label: str) -> None:
+        """Resume a held pass, as the operator does; a refusal that the next status explains is
+        left to it.
+
+        Refused on a stale tracker sample (the stream stalled again), the pass is still held and
+        the next status poll resumes it again; refused because the daemon left the hold meanwhile
+        (a fault: the robot restarted RSI), the poll handles that state.  Refused while still held
+        for any other reason, it is final.
+        """
+        r = self.daemon.api("resume")
+        if r.get("ok"):
+            return
+        error = str(r.get("error"))
+        if "tracker sample is stale" not in error and self.daemon.api("status")["state"] == "hold":
+            raise RtctlError(f"daemon refused resume for {label}: {error}")
+        self.cfg.progress(f"    {label}: resume refused ({error})")
+
+    def _start(self, label: str, timeout_s: float = 30.0) -> None:
+        """Start the armed path, again after the robot's RSI session is back if it was down.
 
         On a busy machine the robot's RSI can time out (100 late replies in a row, the robot's
         Timeout) between two passes; its program calls RSI_ON again a second later.  Meanwhile
@@ -262,15 +279,15 @@ class _Session:
             # Connected before and after a refusal: it was not the robot's RSI (its restart
             # takes a second, never the few milliseconds between these calls).
             _wait_connected(self.daemon, timeout_s=max(1.0, deadline - time.monotonic()))
-            r = self.daemon.api(cmd)
+            r = self.daemon.api("start")
             if r.get("ok"):
                 return
             error = str(r.get("error"))
             # The daemon's refusal names its reason in words only (rtctl.control.start_blocker).
             stale = "tracker sample is stale" in error
             if (not stale and self.daemon.api("status")["robot_connected"]) or time.monotonic() > deadline:
-                raise RtctlError(f"daemon refused {cmd} for {label}: {error}")
-            self.cfg.progress(f"    {label}: {cmd} refused ({error}); trying again")
+                raise RtctlError(f"daemon refused start for {label}: {error}")
+            self.cfg.progress(f"    {label}: start refused ({error}); trying again")
             if stale:
                 time.sleep(0.2)
 
@@ -376,12 +393,13 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
             """From wherever the tool stopped: off the wall (−Y), then back in front of the plate;
             from where it stopped again if the back-off itself is held or interrupted.
 
-            A held back-off is started afresh rather than resumed: at travel speed on a stalling
-            tracker the feedback's push off the nominal path grows across resumes up to the ±3 mm
-            limit (seen as a correction_limit fault), and a new path starts from the commanded pose.
+            A held back-off is started afresh rather than resumed (but the last try): a new path
+            starts from the commanded pose, with nothing left of the held one.  Resumed back-offs on
+            a stalling machine once ended in correction_limit faults; the likely cause, late replies
+            leaving the setpoint ahead of the robot, is fixed in the daemon (Controller._undo_lost).
             """
             # A back-off is a few seconds in air: on a stalling machine it is simply tried again
-            # (six times: a cut is redone at most three times, each after one back-off).
+            # (six times: more than the four tries of a cut, each of which follows one back-off).
             tries = 6
             for attempt in range(tries):
                 x, y = (float(v) for v in cell.request("pose")["commanded"][:2])
@@ -401,16 +419,18 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
         def robust(path: ToolPath, label: str, redo: Callable[[], object]) -> float:
             """Run a pass; if the daemon holds it (a stale tracker sample on a busy machine), stop,
             back off and redo it from a restored part: a resume at full feed overshoots, and a
-            held cutter leaves a dwell mark."""
-            for attempt in range(3):
+            held cutter leaves a dwell mark.  The last of four tries resumes a hold instead (its
+            figures then carry the dwell); an RSI restart interrupts even that one."""
+            tries = 4
+            for attempt in range(tries):
                 try:
-                    return s.run(path, label, redo_on_hold=attempt < 2)
+                    return s.run(path, label, redo_on_hold=attempt < tries - 1)
                 except HeldCut:
                     back_off()
                     if label == "retract":
                         return 0.0  # backing off was the retract
                     redo()
-            raise RtctlError(f"{label}: held or interrupted three times (the last by an RSI restart)")
+            raise RtctlError(f"{label}: held or interrupted {tries} times (the last by an RSI restart)")
 
         robust(thesis_cut_path(0.0, PLANING_FEED_MM_MIN), "planing", lambda: s.part("reset"))
         robust(retract_path(y0 - cfg.desired_doc_mm, k, cfg.step_mm), "retract", lambda: None)

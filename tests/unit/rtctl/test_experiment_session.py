@@ -24,11 +24,13 @@ NOT_CONNECTED = {"ok": False, "error": "refused to start: robot not connected (n
 
 
 class ScriptedDaemon:
-    """Answers ``start`` from a list; ``status`` says whether the robot is connected, from a list."""
+    """Answers ``start`` and ``resume`` from a list; ``status`` says whether the robot is connected,
+    from a list, and the daemon's state."""
 
     def __init__(self, starts: list[dict[str, Any]], connected: list[bool]) -> None:
         self.starts, self.connected = starts, connected
         self.calls: list[str] = []
+        self.state = "armed"
 
     def api(self, cmd: str, **_args: Any) -> dict[str, Any]:
         self.calls.append(cmd)
@@ -36,7 +38,7 @@ class ScriptedDaemon:
             return self.starts.pop(0)
         if cmd == "status":
             up = self.connected.pop(0) if len(self.connected) > 1 else self.connected[0]
-            return {"robot_connected": up, "tracker": {"connected": True}}
+            return {"robot_connected": up, "state": self.state, "tracker": {"connected": True}}
         return {"ok": True}
 
 
@@ -49,7 +51,7 @@ def test_a_start_refused_while_the_robot_restarts_rsi_is_tried_again_when_it_is_
     # connected before the first start; down right after its refusal; down, down, back.
     d = ScriptedDaemon([NOT_CONNECTED, {"ok": True}], connected=[True, False, False, False, True])
     said: list[str] = []
-    _session(d, tmp_path, said)._press("start", "planing")
+    _session(d, tmp_path, said)._start("planing")
     assert d.calls.count("start") == 2
     assert len(said) == 1 and "planing: start refused (refused to start: robot not connected" in said[0]
 
@@ -58,32 +60,50 @@ def test_a_start_refused_on_a_stale_tracker_sample_is_tried_again(tmp_path: Path
     # A stalled tracker stream, with the robot connected all along: the operator presses again.
     stale = {"ok": False, "error": "refused to start: tracker sample is stale (33.0 ms old)"}
     d = ScriptedDaemon([stale, stale, {"ok": True}], connected=[True])
-    _session(d, tmp_path, [])._press("start", "planing")
+    _session(d, tmp_path, [])._start("planing")
     assert d.calls.count("start") == 3
 
 
-def test_a_resume_refused_on_a_stale_tracker_sample_is_tried_again(tmp_path: Path) -> None:
-    # A held pass resumed while the tracker stream stalls again (seen in CI: 127 ms old).
-    stale = {"ok": False, "error": "refused to resume: tracker sample is stale (126.7 ms old)"}
-    d = ScriptedDaemon([stale, {"ok": True}], connected=[True])
+@pytest.mark.parametrize(
+    ("error", "state_after"),
+    [
+        # The stream stalled again (seen in CI: 127 ms old): still held, the next poll resumes.
+        ("refused to resume: tracker sample is stale (126.7 ms old)", "hold"),
+        # The robot restarted RSI between the poll and the resume (seen in CI): the next poll
+        # sees the fault and redoes the pass.
+        ("'resume' is not allowed in state fault (only in: hold)", "fault"),
+    ],
+)
+def test_a_resume_refusal_the_next_status_explains_is_left_to_it(
+    tmp_path: Path, error: str, state_after: str
+) -> None:
+    d = ScriptedDaemon([{"ok": False, "error": error}], connected=[True])
+    d.state = state_after
     said: list[str] = []
-    _session(d, tmp_path, said)._press("resume", "retract")
-    assert d.calls.count("resume") == 2
-    assert said == [f"    retract: resume refused ({stale['error']}); trying again"]
+    _session(d, tmp_path, said)._resume("retract")
+    assert said == [f"    retract: resume refused ({error})"]
+
+
+def test_a_resume_refused_while_still_held_for_another_reason_is_final(tmp_path: Path) -> None:
+    error = "refused to resume: the tool was retracted after a spindle fault"
+    d = ScriptedDaemon([{"ok": False, "error": error}], connected=[True])
+    d.state = "hold"
+    with pytest.raises(RtctlError, match="daemon refused resume for retract: refused to resume: the tool"):
+        _session(d, tmp_path, [])._resume("retract")
 
 
 def test_a_refusal_with_the_robot_connected_is_final_and_named(tmp_path: Path) -> None:
     refused = {"ok": False, "error": "refused to start: spindle not at speed"}
     d = ScriptedDaemon([refused, {"ok": True}], connected=[True])
     with pytest.raises(RtctlError, match="refused start for cut: refused to start: spindle not at speed"):
-        _session(d, tmp_path, [])._press("start", "cut")
+        _session(d, tmp_path, [])._start("cut")
     assert d.calls.count("start") == 1
 
 
 def test_a_robot_that_never_comes_back_ends_the_pass_within_the_bound(tmp_path: Path) -> None:
     d = ScriptedDaemon([NOT_CONNECTED] * 5, connected=[True, False])
     with pytest.raises(RtctlError, match="did not connect"):
-        _session(d, tmp_path, [])._press("start", "planing", timeout_s=0.3)
+        _session(d, tmp_path, [])._start("planing", timeout_s=0.3)
 
 
 # One scan of the demo's, in a fresh interpreter; the cell records the request and prints its seed.
