@@ -251,16 +251,18 @@ class _Session:
         """Resume a held pass, as the operator does; a refusal that the next status explains is
         left to it.
 
-        Refused on a stale tracker sample (the stream stalled again), the pass is still held and
-        the next status poll resumes it again; refused because the daemon left the hold meanwhile
-        (a fault: the robot restarted RSI), the poll handles that state.  Refused while still held
-        for any other reason, it is final.
+        Refused on a stale tracker sample (the stream stalled again) or while the robot's RSI is
+        down (it timed out and its program will switch RSI on again), the pass is still held and
+        the next status poll resumes it again or sees the fault the restart brings; refused because
+        the daemon left the hold meanwhile, the poll handles that state.  Refused while still held,
+        with the robot there, for any other reason, it is final.
         """
         r = self.daemon.api("resume")
         if r.get("ok"):
             return
         error = str(r.get("error"))
-        if "tracker sample is stale" not in error and self.daemon.api("status")["state"] == "hold":
+        st = self.daemon.api("status")
+        if "tracker sample is stale" not in error and st["state"] == "hold" and st["robot_connected"]:
             raise RtctlError(f"daemon refused resume for {label}: {error}")
         self.cfg.progress(f"    {label}: resume refused ({error})")
 

@@ -72,13 +72,16 @@ def test_a_start_refused_on_a_stale_tracker_sample_is_tried_again(tmp_path: Path
         # The robot restarted RSI between the poll and the resume (seen in CI): the next poll
         # sees the fault and redoes the pass.
         ("'resume' is not allowed in state fault (only in: hold)", "fault"),
+        # The robot's RSI timed out and is not back yet (seen in the demo): still held.
+        ("refused to resume: robot not connected (no RSI packets)", "hold-robot-down"),
     ],
 )
 def test_a_resume_refusal_the_next_status_explains_is_left_to_it(
     tmp_path: Path, error: str, state_after: str
 ) -> None:
-    d = ScriptedDaemon([{"ok": False, "error": error}], connected=[True])
-    d.state = state_after
+    robot_down = state_after == "hold-robot-down"
+    d = ScriptedDaemon([{"ok": False, "error": error}], connected=[not robot_down])
+    d.state = "hold" if robot_down else state_after
     said: list[str] = []
     _session(d, tmp_path, said)._resume("retract")
     assert said == [f"    retract: resume refused ({error})"]
