@@ -95,6 +95,18 @@ class _PathStep:
 
 
 @dataclass(frozen=True, slots=True)
+class _Saved:
+    """Everything a prepared reply's compute changes (Controller.discard puts it back)."""
+
+    state: State
+    hold_cause: HoldCause | None
+    retracted: bool
+    alarms: list[Alarm]
+    err_norm_mm: float
+    path: _PathStep
+
+
+@dataclass(frozen=True, slots=True)
 class Prepared:
     """A reply computed before its packet arrived (Controller.prepare)."""
 
@@ -104,7 +116,7 @@ class Prepared:
     generation: int  # the controller's generation it was computed in (a command changes it)
     result: _Result
     out: tuple[float, ...]  # the reply's values
-    saved: tuple[object, ...]  # the controller as it was before (Controller.discard)
+    saved: _Saved  # the controller as it was before (Controller.discard)
 
 
 class HoldCause(enum.Enum):
@@ -370,9 +382,9 @@ class Controller:
         now = t_rx_ns / 1e9
         self._drop_prepared()  # the link discards a prepared reply it does not send; this is sure
         self._packet_in(pkt, now)
-        step = self._path_step()
+        before = self._path() if self.state is State.RUNNING else None  # to undo it if it is late
         r = self._compute(now, self._rsol)
-        out = self._send_out(r.delta, self.last_q_deg, step if r.state is State.RUNNING else None)
+        out = self._send_out(r.delta, self.last_q_deg, before if r.state is State.RUNNING else None)
         self._record_row(pkt.ipoc, t_rx_ns, r, out, reply)
         return out
 
@@ -408,10 +420,8 @@ class Controller:
         assert self._outstanding is p, "a prepared reply was sent after it was dropped"
         self._outstanding = None
         self._packet_in(pkt, t_rx_ns / 1e9)
-        state, motion, sp_prev, pid = p.saved[0], p.saved[6], p.saved[4], p.saved[7]
-        running = state is State.RUNNING and p.result.state is State.RUNNING
-        step = _PathStep(motion, sp_prev, pid) if running else None  # type: ignore[arg-type]
-        self.rsi.sent(p.result.delta, step)
+        running = p.saved.state is State.RUNNING and p.result.state is State.RUNNING
+        self.rsi.sent(p.result.delta, p.saved.path if running else None)
         self._last_delta = p.result.delta
         self._record_row(pkt.ipoc, t_rx_ns, p.result, p.out, "prepared")
 
@@ -431,25 +441,25 @@ class Controller:
         if p is not None:
             self._restore(p.saved)
 
-    def _save(self) -> tuple[object, ...]:
-        return (
-            self.state,
-            self.hold_cause,
-            self.retracted,
-            list(self.alarms),
-            self.sp_prev,
-            self.stats.err_norm_mm,
-            self.motion.save(),
-            self.pid.save(),
+    def _save(self) -> _Saved:
+        alarms = list(self.alarms)
+        return _Saved(
+            self.state, self.hold_cause, self.retracted, alarms, self.stats.err_norm_mm, self._path()
         )
 
-    def _restore(self, saved: tuple[object, ...]) -> None:
-        state, cause, retracted, alarms, sp_prev, err, motion, pid = saved
-        self.state, self.hold_cause, self.retracted = state, cause, retracted  # type: ignore[assignment]
-        self.alarms = alarms  # type: ignore[assignment]
-        self.sp_prev, self.stats.err_norm_mm = sp_prev, err  # type: ignore[assignment]
-        self.motion.restore(motion)  # type: ignore[arg-type]
-        self.pid.restore(pid)  # type: ignore[arg-type]
+    def _restore(self, saved: _Saved) -> None:
+        self.state, self.hold_cause, self.retracted = saved.state, saved.hold_cause, saved.retracted
+        self.alarms, self.stats.err_norm_mm = saved.alarms, saved.err_norm_mm
+        self._restore_path(saved.path)
+
+    def _path(self) -> _PathStep:
+        """Where the path is now: the sequencer, the feed-forward's reference and the PID."""
+        return _PathStep(self.motion.save(), self.sp_prev, self.pid.save())
+
+    def _restore_path(self, path: _PathStep) -> None:
+        self.motion.restore(path.motion)
+        self.sp_prev = path.sp_prev
+        self.pid.restore(path.pid)
 
     # ----- the cycle's parts -----
 
@@ -466,12 +476,6 @@ class Controller:
         if rsi.lost:
             self._undo_lost(rsi.lost)
 
-    def _path_step(self) -> _PathStep | None:
-        """The path as it is before this cycle, if the cycle may move it on (RUNNING)."""
-        if self.state is not State.RUNNING:
-            return None
-        return _PathStep(self.motion.save(), self.sp_prev, self.pid.save())
-
     def _undo_lost(self, lost: list[object]) -> None:
         """Replies the robot got too late never moved it: the path waits for it.
 
@@ -487,9 +491,7 @@ class Controller:
             return
         first = lost[0]
         assert isinstance(first, _PathStep)
-        self.motion.restore(first.motion)
-        self.sp_prev = first.sp_prev
-        self.pid.restore(first.pid)
+        self._restore_path(first)
         self.stats.lost_steps_redone += len(lost)
 
     def _compute(self, now: float, rsol: np.ndarray | None) -> _Result:

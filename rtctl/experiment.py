@@ -176,6 +176,10 @@ def retract_path(end_y_mm: float, feed_scale: float, step_mm: float = 0.1) -> To
     return _pose_path([(x_end, end_y_mm), (x_end, -16.0), (x_start, -16.0)], feed, "retract")
 
 
+# The daemon's refusal names a stalled tracker stream in words only (rtctl.tool_pose.blocker).
+_STALE = "tracker sample is stale"
+
+
 class HeldCut(RtctlError):
     """The daemon held the robot during a cut: redo it (the part is restored first)."""
 
@@ -262,7 +266,7 @@ class _Session:
             return
         error = str(r.get("error"))
         st = self.daemon.api("status")
-        if "tracker sample is stale" not in error and st["state"] == "hold" and st["robot_connected"]:
+        if _STALE not in error and st["state"] == "hold" and st["robot_connected"]:
             raise RtctlError(f"daemon refused resume for {label}: {error}")
         self.cfg.progress(f"    {label}: resume refused ({error})")
 
@@ -285,8 +289,7 @@ class _Session:
             if r.get("ok"):
                 return
             error = str(r.get("error"))
-            # The daemon's refusal names its reason in words only (rtctl.control.start_blocker).
-            stale = "tracker sample is stale" in error
+            stale = _STALE in error
             if (not stale and self.daemon.api("status")["robot_connected"]) or time.monotonic() > deadline:
                 raise RtctlError(f"daemon refused start for {label}: {error}")
             self.cfg.progress(f"    {label}: start refused ({error}); trying again")
