@@ -2,8 +2,9 @@
 
 - The robot is the clock: a ``<Rob>`` datagram every cycle on an *absolute* schedule
   (t0 + k·cycle), whether or not the last one was answered.  A real KRC4 never falls behind it;
-  this process can (a stalled VM), and when it wakes more than half a cycle late the schedule is
-  moved on (``own_overruns``) so that its stall is never counted as the daemon's miss.
+  this process can (a stalled VM, a cycle whose own work ran over), and whenever it sends late the
+  schedule is moved on (``own_late_sends``; ``own_overruns`` when by more than half a cycle), so
+  the sensor always has a whole cycle from the packet and our lateness is never the daemon's miss.
 - IPOC is a millisecond stamp: +4 per 4 ms cycle (+12 at ``IPO``).
 - A cycle whose reply does not arrive before the next packet is due, or carries the wrong IPOC,
   is a miss: counted in ``<Delay D=…>``; after ``timeout_cycles`` consecutive misses RSI shuts
@@ -36,6 +37,9 @@ from rtctl.sim.world import World
 log = logging.getLogger(__name__)
 
 _SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
+# Sent later than this after its tick, a packet moves the schedule on (see _session): the sleep's
+# own spin tolerance, so an on-time robot keeps its phase.
+OWN_LATENESS_S = 0.0002
 
 
 @dataclass
@@ -81,9 +85,10 @@ class Krc4Stats:
     capped_cycles: int = 0  # cycles where POSCORR capped the correction
     late_sent: int = 0  # packets sent late on purpose (fault injection "late")
     late_sent_missed: int = 0  # ... whose reply still missed the (shortened) cycle
-    # Cycles this emulator itself sent more than half a cycle late (its process was stalled): the
-    # schedule is moved on instead, so the daemon always gets a whole cycle to answer.
-    own_overruns: int = 0
+    # Packets this emulator itself sent late (its process was stalled, or its own work ran over):
+    # the schedule is moved on instead, so the daemon always gets a whole cycle to answer.
+    own_late_sends: int = 0
+    own_overruns: int = 0  # ... of them more than half a cycle late
     max_own_lateness_ms: float = 0.0
     latencies_us: list[float] = field(default_factory=list)
 
@@ -108,6 +113,7 @@ class Krc4Stats:
             "capped_cycles": self.capped_cycles,
             "late_sent": self.late_sent,
             "late_sent_missed": self.late_sent_missed,
+            "own_late_sends": self.own_late_sends,
             "own_overruns": self.own_overruns,
             "max_own_lateness_ms": round(self.max_own_lateness_ms, 1),
             "latency_us": {**pct, "max": float(np.max(lat)), "n": len(self.latencies_us)},
@@ -267,11 +273,17 @@ class Krc4Emulator:
                 deadline += self.late_extra_ms / 1000.0
             _sleep_until(deadline)
             behind_s = time.perf_counter() - deadline
-            if behind_s > 0.5 * dt:
-                # Our own process woke up late (a stalled VM): a real KRC4 never does.  Sending now
-                # and judging the reply by the old schedule would count our stall as the daemon's
-                # misses (after Timeout of them, a robot stop); the schedule moves on instead.
-                st.own_overruns += 1
+            if behind_s > OWN_LATENESS_S:
+                # We are sending late: our process woke up late (a stalled VM) or the last cycle's
+                # own work ran over.  A real KRC4 never does.  Judged by the old schedule the reply
+                # would get only what is left of the cycle, and one miss would shorten the next
+                # window too (the wait for a reply that never came runs to the deadline, our work
+                # comes after it): a sensor that answers in 3 ms would miss every cycle once it
+                # missed one, and RSI would stop after Timeout of them.  The schedule moves on
+                # instead, so the sensor always has a whole cycle from the packet.
+                st.own_late_sends += 1
+                if behind_s > 0.5 * dt:
+                    st.own_overruns += 1
                 st.max_own_lateness_ms = max(st.max_own_lateness_ms, behind_s * 1000.0)
                 t0 += behind_s
             pkt = self._packet(ipoc)

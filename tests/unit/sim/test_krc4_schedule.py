@@ -58,3 +58,61 @@ def test_a_stall_of_the_emulator_is_not_a_daemon_miss_and_stops_no_robot() -> No
     # at 100).  What the echo peer thread itself misses on a loaded machine is not the point, so
     # the bound is far below the stall and far above a busy scheduler's few.
     assert st.misses < 50, st.summary()
+
+
+def test_a_sensor_answering_within_the_cycle_never_times_out_however_slow_the_emulators_own_cycle() -> None:
+    """A sensor that answers each packet 2.2 ms after it came, with the emulator's own work per
+    cycle taking 1.9 ms: together over 4 ms, so the emulator sends a little late every cycle.
+
+    A real KRC4 sends on its tick whatever it has to do.  Judged by the old schedule, the late
+    packet's reply had only what was left of the cycle; once one missed, the wait for it ran to
+    the deadline and the work came after it, so every later window was 2.1 ms, every reply missed,
+    and RSI stopped after Timeout (100) of them.  The schedule moves on instead."""
+    sensor = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sensor.bind(("127.0.0.1", 0))
+    sensor.settimeout(0.05)
+    done = threading.Event()
+
+    def answer() -> None:
+        while not done.is_set():
+            try:
+                data, addr = sensor.recvfrom(4096)
+            except TimeoutError:
+                continue
+            reply = reply_for(data)
+            if reply is not None:
+                time.sleep(0.0022)
+                sensor.sendto(reply, addr)
+
+    cfg = Krc4Config(daemon_port=sensor.getsockname()[1], max_seconds=10.0, rsi_retry_s=-1.0)
+    robot = Krc4Emulator(cfg, World())
+    cycles = 0
+
+    def on_cycle(dt_s: float) -> None:  # the emulator's own work (the twin's cut, say)
+        nonlocal cycles
+        cycles += 1
+        t_end = time.perf_counter() + 0.0019
+        while time.perf_counter() < t_end:
+            pass
+
+    robot.on_cycle = on_cycle
+    peer = threading.Thread(target=answer, daemon=True)
+    peer.start()
+    robot.start()
+    try:
+        deadline = time.monotonic() + 8.0
+        while cycles < 400 and not robot.stats.rsi_stopped and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        robot.stop()
+        done.set()
+        peer.join(2.0)
+        sensor.close()
+    st = robot.stats
+    print("SUMMARY", cycles, st.summary())
+    assert st.rsi_timeouts == 0 and not st.rsi_stopped, st.summary()
+    assert cycles >= 400, "the robot stopped cycling"
+    assert getattr(st, "own_late_sends", 1) > 0  # the emulator did run late: the case this is about
+    # A reply 2.2 ms after its packet has 1.8 ms to spare: what is missed is the answering thread's
+    # own scheduling on a loaded machine, a few, never a run of them.
+    assert st.max_consecutive_misses < 10, st.summary()
