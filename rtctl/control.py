@@ -169,6 +169,7 @@ class Controller:
         self.retracted = False  # backed off after a spindle fault: only a new start moves on
         self._joint = config.rsi.correction == "joint"
         self.rsi = RsiSession(config.rsi.cycle_ms, cartesian=not self._joint)
+        self.pose_source.robot_ms_since = self.rsi.robot_ms_since  # a sample's age on the robot's clock
         self.sp_prev = np.zeros(6)  # the setpoint the last increment led to
         self.robot_model: RobotModel | None = None
         if config.robot.model != "none":
@@ -570,7 +571,7 @@ class Controller:
                 *(float(v) for v in r.err),
                 *out,
                 int(sample.status) if sample else -1,
-                int((r.now - sample.t_rx_mono_s) * 1e6) if sample else -1,
+                int(self.pose_source.age_ms(sample, r.now) * 1000.0) if sample else -1,
                 sample.seq if sample else -1,
                 self.estimator.rejected if self.estimator is not None else -1,
                 reply,

@@ -205,7 +205,7 @@ class Daemon:
         return out | {
             "connected": tr.connected,
             "status": int(sample.status) if sample else None,
-            "age_ms": round((now - sample.t_rx_mono_s) * 1000, 2) if sample else None,
+            "age_ms": round(ctl.pose_source.age_ms(sample, now), 2) if sample else None,
             "samples": tr.counters.samples,
             "malformed": tr.counters.malformed,
         }

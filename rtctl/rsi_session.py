@@ -55,6 +55,8 @@ class RsiSession:
         # The notes of the increments this packet's <Delay> took back, oldest first.
         self.lost: list[object] = []
         self.restarts = 0  # sessions after the first
+        # (receive time, IPOC) of this session's latest packets: the robot's clock, see robot_ms_since.
+        self._clock: deque[tuple[float, int]] = deque(maxlen=64)
         self.last_rx_mono_s = 0.0
         self.last_delay = 0  # the robot's <Delay>: replies it got too late, this session
 
@@ -75,7 +77,30 @@ class RsiSession:
                 self.min_ipoc_step = step
         self.last_ipoc = pkt.ipoc
         self.cycles += 1
+        self._clock.append((now_s, pkt.ipoc))
         return new
+
+    def robot_ms_since(self, t_s: float, now_s: float) -> float | None:
+        """How long the robot has run since the instant ``t_s``, by its own clock (IPOC), until
+        ``now_s`` (monotonic s; the packet's receive time in the cycle); None when this
+        session's packets do not reach back to ``t_s``.
+
+        On a real robot this is the wall time: it sends every cycle, its IPOC counts the
+        milliseconds.  It is less when the robot's packets were read late: a daemon that stalled
+        reads a backlog, and a sample read just before the stall was taken a cycle of the
+        robot's, not the stall, before the first packet of it.  It is also less when the robot
+        itself stood still (an emulated cell whose process stalled, robot, tracker and all): it
+        moved for none of that time, on nothing it had not been told.  The instant ``t_s`` is
+        placed after the newest packet read before it, by at most one cycle, so that a late
+        read makes the answer larger, never smaller.
+        """
+        clock = self._clock
+        if not clock or t_s < clock[0][0]:
+            return None
+        t_j, ipoc_j = next(entry for entry in reversed(clock) if entry[0] <= t_s)
+        robot_at_t_ms = ipoc_j + min((t_s - t_j) * 1000.0, float(self.cycle_ms))
+        t_last, ipoc_last = clock[-1]
+        return ipoc_last - robot_at_t_ms + max(now_s - t_last, 0.0) * 1000.0
 
     def _open(self, pkt: RobotPacket) -> None:
         if self.last_ipoc is not None:
@@ -84,6 +109,7 @@ class RsiSession:
         self.cycles = 0
         self.min_ipoc_step = None
         self._sent.clear()
+        self._clock.clear()  # a new session's IPOC is a new clock
         self.p0 = np.array(pkt.rist, dtype=float) if pkt.rist is not None else None
         self.total = np.zeros(6)
         self.total_joint_deg = np.zeros(6)

@@ -14,6 +14,8 @@ operator; the controller acts on *whether* it says something, never on what.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from rtctl.config import Config
@@ -36,6 +38,9 @@ class ToolPoseSource:
         self._meas_cache: tuple[int, np.ndarray] | None = None
         self._clock_offset_s = float("inf")  # tracker clock → monotonic, see _update_estimator
         self._pending: list[TrackerSample] = []  # samples waiting for after_reply()
+        # The robot's clock (RsiSession.robot_ms_since): a sample's age is how long the robot has
+        # moved since it, see age_ms.  None: wall time only.
+        self.robot_ms_since: Callable[[float, float], float | None] | None = None
         self.estimator: PoseEstimator | None = None
         if config.control.estimator and tracker is not None:
             self.estimator = PoseEstimator(config.estimator)
@@ -78,10 +83,26 @@ class ToolPoseSource:
             return "no tracker sample yet"
         if not s.status.usable:
             return f"tracker status {s.status!r}"
-        age_ms = (now - s.t_rx_mono_s) * 1000.0
+        age_ms = self.age_ms(s, now)
         if age_ms > self.stale_ms:
             return f"tracker sample is stale ({age_ms:.1f} ms old)"
         return None
+
+    def age_ms(self, s: TrackerSample, now: float) -> float:
+        """How old the sample ``s`` is at ``now`` (monotonic s), for the staleness limit: the
+        time since it was read, or the robot's own time since then if that is less.
+
+        What the limit bounds is how long the robot moves on a correction from a sample that old.
+        A real robot's clock is the wall's, and the two agree.  They differ when the robot's
+        packets were read late (this process stalled: the sample came before a cycle of the
+        robot's, not before the stall, and fresher ones wait unread) or when the robot itself
+        stood still (an emulated cell whose process stalled with its tracker): the robot moved
+        for none of that time.  Both figures bound the robot's motion since the sample, so the
+        smaller one does too.
+        """
+        wall_ms = (now - s.t_rx_mono_s) * 1000.0
+        robot_ms = self.robot_ms_since(s.t_rx_mono_s, now) if self.robot_ms_since is not None else None
+        return wall_ms if robot_ms is None else min(wall_ms, robot_ms)
 
     def _on_sample(self, s: TrackerSample) -> None:
         """Every tracker sample (1 kHz) into the estimator, in the base frame of the tool.

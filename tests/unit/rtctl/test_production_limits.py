@@ -118,6 +118,17 @@ def deviation_from_nominal(cell: Cell) -> np.ndarray:
 # ------------------------------------------------------------------ tracker staleness
 
 
+def stream_stops(cell: Cell, after_ms: int) -> None:
+    """The tracker's stream stops ``after_ms`` into the cycle after the last packet (its samples
+    up to then were read); the link stays up.  The robot keeps its 4 ms clock."""
+    t_packet = cell.clock.t_s
+    for i in range(1, after_ms + 1):
+        cell.clock.t_s = t_packet + i * SAMPLE_S
+        cell.tracker.put(cell.commanded + cell.error, TrackerStatus.OK)
+    cell.clock.t_s = t_packet
+    cell.tracker_status = None
+
+
 @pytest.mark.parametrize("mode", ["relative", "absolute"])
 @pytest.mark.parametrize(("age_ms", "holds"), [(19.0, False), (21.0, True)])
 def test_a_sample_older_than_20_ms_holds_within_one_cycle(mode: str, age_ms: float, holds: bool) -> None:
@@ -125,12 +136,16 @@ def test_a_sample_older_than_20_ms_holds_within_one_cycle(mode: str, age_ms: flo
     cfg = Config()
     cell = Cell(replace(cfg, rsi=replace(cfg.rsi, mode=mode)))
     cell.cut()
-    cell.tracker_status = None  # the stream stops; the link stays up
-    for _ in range(4):  # 4, 8, 12, 16 ms old: the cut goes on
+    # The last sample comes 1 ms (3 ms) after a packet: at the packets after it, on the robot's
+    # 4 ms clock, it is 3, 7, 11, 15 and 19 ms old (1, 5, 9, 13, 17 and 21 ms).
+    stream_stops(cell, 1 if age_ms == 19.0 else 3)
+    n_before = 4 if age_ms == 19.0 else 5
+    for _ in range(n_before):
         out = cell.step()
         assert cell.ctl.state is State.RUNNING
     still = cell.ctl.hold_correction()  # what "stay where you are" is before this packet
-    out = cell.step(age_ms / 1000.0 - 4 * CYCLE_S)  # this packet sees a sample exactly age_ms old
+    out = cell.step()  # this packet sees the sample exactly age_ms old
+    assert cell.ctl.pose_source.age_ms(cell.tracker.latest(), cell.clock.t_s) == pytest.approx(age_ms)
     if not holds:
         assert cell.ctl.state is State.RUNNING
         assert out != still  # still moving along the path
@@ -146,6 +161,49 @@ def test_a_sample_older_than_20_ms_holds_within_one_cycle(mode: str, age_ms: flo
     for _ in range(100):
         assert cell.step() == hold
     assert np.array_equal(cell.commanded, pose)
+
+
+def test_a_stall_the_robot_stood_still_through_is_not_a_stale_tracker() -> None:
+    """Nothing came for 30 ms, robot packets nor samples (an emulated cell's process stalled: the
+    robot's clock, its IPOC, moved one cycle); then a packet before the tracker's next sample.
+    By the wall the sample is 34 ms old, but the robot moved for one cycle on it: the cut goes on.
+    The robot on its own clock with the stream stopped still holds at 21 ms, as above."""
+    cell = Cell()
+    cell.cut()
+    cell.clock.t_s += 0.030
+    cell.tracker_status = None
+    cell.step()  # IPOC +4: the robot's schedule moved on, it did not send what it never ran
+    sample = cell.tracker.latest()
+    assert sample is not None and (cell.clock.t_s - sample.t_rx_mono_s) * 1000.0 == pytest.approx(34.0)
+    assert cell.ctl.pose_source.age_ms(sample, cell.clock.t_s) == pytest.approx(4.0)
+    assert cell.ctl.state is State.RUNNING
+    cell.tracker_status = TrackerStatus.OK
+    for _ in range(50):
+        cell.step()
+    assert cell.ctl.state is State.RUNNING and not cell.ctl.alarms
+    stream_stops(cell, 3)
+    for _ in range(5):  # 1 .. 17 ms
+        cell.step()
+    assert cell.ctl.state is State.RUNNING
+    cell.step()  # 21 ms
+    assert cell.ctl.state is State.HOLD and "stale (21.0 ms old)" in cell.ctl.alarms[-1].message
+
+
+def test_a_backlog_of_robot_packets_read_with_the_tracker_gone_holds_by_the_robots_clock() -> None:
+    """This process stalled 40 ms while the robot kept its clock, and the tracker stopped too: the
+    ten packets waiting are read back to back.  Their replies are all too late to move the robot;
+    the sample's age grows by a cycle with each of them, so the hold comes at the sixth (22 ms),
+    before any packet that could still be answered in time."""
+    cell = Cell()
+    cell.cut()
+    stream_stops(cell, 2)  # the last sample 2 ms after the last packet read on time
+    cell.clock.t_s += 0.040 - 0.0001
+    states = []
+    for _ in range(10):
+        cell.step(0.0001)  # IPOC +4 each, read 0.1 ms apart
+        states.append(cell.ctl.state)
+    assert states[:5] == [State.RUNNING] * 5 and states[5] is State.HOLD
+    assert "stale (22.0 ms old)" in cell.ctl.alarms[-1].message
 
 
 # ------------------------------------------------------------------ steady session, connection
@@ -370,8 +428,13 @@ def test_a_spindle_fault_while_the_tracker_is_blind_holds_without_moving(blind: 
     cell, fault = spindle_cell()
     fault[0] = "spindle fault (code 0x2310)"
     if blind == "stale":
-        cell.tracker_status = None
-        out = cell.step(0.021)  # the newest sample is 21 ms old at this packet
+        fault[0] = None
+        stream_stops(cell, 3)
+        for _ in range(5):  # up to 17 ms old; at the next packet 21 ms
+            cell.step()
+        assert cell.ctl.state is State.RUNNING
+        fault[0] = "spindle fault (code 0x2310)"
+        out = cell.step()
     else:
         cell.tracker_status = TrackerStatus.BEAM_BROKEN
         out = cell.step()
