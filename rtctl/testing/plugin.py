@@ -33,6 +33,19 @@ from rtctl.testing.procs import CellProcess, DaemonProcess, free_port, merge_con
 SHARED_MACHINE_TRACKER_STALE_MS = 100.0
 
 
+# The same machine stalls this whole process group for hundreds of milliseconds now and then (a CI
+# run's recording: the daemon read a backlog of 60 and more packets back to back).  With KUKA's
+# example Timeout of 100 cycles (0.4 s) the robot then stops RSI and the run faults; a test that is
+# not about that runs the robot with this.  The daemon's answer to an RSI stop is tested at 100 and
+# 250 cycles (tests/hil/test_faults.py), the limits of its own deterministically.
+SHARED_MACHINE_TIMEOUT_CYCLES = 1000
+
+
+def shared_machine_cell(*args: str) -> tuple[str, ...]:
+    """The cell's arguments ``args`` with the robot's RSI Timeout a shared test machine needs."""
+    return ("--timeout-cycles", str(SHARED_MACHINE_TIMEOUT_CYCLES), *args)
+
+
 def shared_machine_config(config: dict[str, dict[str, Any]] | None = None) -> dict[str, dict[str, Any]]:
     """``config`` (sections of key/values) with the tracker staleness a shared test machine needs."""
     return merge_config({"limits": {"tracker_stale_ms": SHARED_MACHINE_TRACKER_STALE_MS}}, config)

@@ -18,6 +18,7 @@ import pytest
 
 from rtctl.recording import load_recording
 from rtctl.testing.mosquitto import Mosquitto
+from rtctl.testing.plugin import shared_machine_cell
 from rtctl.testing.procs import free_port
 
 pytestmark = pytest.mark.hil
@@ -27,7 +28,7 @@ EXAMPLE = str(REPO / "examples" / "thesis-cut.path")
 
 
 def test_daemon_notifies_ready_and_feeds_the_watchdog(tmp_path: Path, rtctl_cell) -> None:  # type: ignore[no-untyped-def]
-    cell = rtctl_cell()
+    cell = rtctl_cell(*shared_machine_cell())
     sock_path = tmp_path / "notify.sock"
     notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     notify.bind(str(sock_path))
@@ -92,26 +93,31 @@ def test_daemon_notifies_ready_and_feeds_the_watchdog(tmp_path: Path, rtctl_cell
         log.close()
 
 
+TIMEOUT_CYCLES = 250
+
+
 def test_sigterm_mid_cut_holds_flushes_and_exits_cleanly(rtctl_cell, rtctl_daemon) -> None:  # type: ignore[no-untyped-def]
-    cell = rtctl_cell()
+    # The robot's Timeout at 250 cycles (1 s), not KUKA's example 100: long enough for this
+    # machine's stalls before the cut, short enough to watch the robot stop itself after the exit.
+    cell = rtctl_cell("--timeout-cycles", str(TIMEOUT_CYCLES))
     daemon = rtctl_daemon(cell, "--path", EXAMPLE, "--feed-scale", "5")
     daemon.wait_state("running", "cut", timeout_s=60)
     time.sleep(0.5)
     daemon.signal(signal.SIGTERM)
     assert daemon.wait(15) == 0
-    time.sleep(0.6)  # RSI times out after 100 silent cycles: the robot stops itself
+    time.sleep(TIMEOUT_CYCLES * 0.004 + 0.3)  # RSI times out after Timeout silent cycles
     robot = cell.request("stats")
     truth = np.array(cell.request("truth", last=2000)["commanded"])
     cols = load_recording(daemon.recording())
     assert cols["state"][-1] == "hold"
     held = len(cols["state"]) - int(np.flatnonzero(cols["state"] != "hold")[-1]) - 1
     assert held >= 10  # the daemon held for its grace before it went
-    # From the hold on (the held cycles, then the robot's own 100 before its timeout) the commanded
-    # pose did not move by even a micrometre: no jump, no drift.  Two cycles for the reply in
-    # flight when the hold began.
+    # From the hold on (the held cycles, then the robot's own Timeout ones before it stops) the
+    # commanded pose did not move by even a micrometre: no jump, no drift.  Two cycles for the
+    # reply in flight when the hold began.
     moved = np.flatnonzero(np.abs(np.diff(truth, axis=0)).max(axis=1) > 1e-6)
     still = len(truth) - 1 - (int(moved[-1]) + 1 if len(moved) else 0)
-    assert still >= held + 100 - 2, (still, held)
+    assert still >= held + TIMEOUT_CYCLES - 2, (still, held)
     # Every reply the robot got is in the recording (nothing lost at exit).
     assert len(cols["ipoc"]) >= robot["replies"]
     assert robot["rsi_timeouts"] == 1  # the robot's own stop once the daemon was gone
@@ -119,7 +125,7 @@ def test_sigterm_mid_cut_holds_flushes_and_exits_cleanly(rtctl_cell, rtctl_daemo
 
 def test_spindle_interlock_and_fault_retract(rtctl_cell, rtctl_daemon) -> None:  # type: ignore[no-untyped-def]
     sp_port = free_port()
-    cell = rtctl_cell("--spindle-port", str(sp_port))
+    cell = rtctl_cell(*shared_machine_cell("--spindle-port", str(sp_port)))
     cfg = {"spindle": {"backend": "modbus"}, "spindle.modbus": {"port": sp_port}}
     daemon = rtctl_daemon(cell, config=cfg)
     st = daemon.wait_connected()
@@ -157,7 +163,7 @@ def _latency(cell: Any, seconds: float) -> np.ndarray:
 
 def test_broker_outage_does_not_touch_the_cycle_and_telemetry_resumes(rtctl_cell, rtctl_daemon) -> None:  # type: ignore[no-untyped-def]
     with Mosquitto() as broker:
-        cell = rtctl_cell()
+        cell = rtctl_cell(*shared_machine_cell())
         cfg = {"mqtt": {"enabled": True, "port": broker.port, "cell": "hil", "rate_hz": 10.0}}
         daemon = rtctl_daemon(cell, config=cfg)
         seen: list[float] = []

@@ -12,7 +12,7 @@ import pytest
 from rtctl.examples import TIP_Z_MM, thesis_cut_path
 from rtctl.recording import load_recording
 from rtctl.summary import summarize
-from rtctl.testing.plugin import shared_machine_config
+from rtctl.testing.plugin import shared_machine_cell, shared_machine_config
 
 pytestmark = pytest.mark.hil
 
@@ -31,7 +31,7 @@ def cut_deviation(truth: dict[str, list[list[float]]]) -> np.ndarray:
 
 
 def run_path(rtctl_cell, rtctl_daemon, *daemon_args: str) -> tuple[dict, dict, dict, dict]:  # type: ignore[no-untyped-def]
-    cell = rtctl_cell()
+    cell = rtctl_cell(*shared_machine_cell())
     daemon = rtctl_daemon(cell, "--path", str(EXAMPLE), *daemon_args, config=shared_machine_config())
     daemon.wait_state("running", timeout_s=30)
     st = daemon.wait_state("done", timeout_s=240)
@@ -73,7 +73,7 @@ def test_without_feedback_the_tool_carries_the_injected_robot_error(rtctl_cell, 
 
 
 def test_losing_the_tracker_mid_path_holds_the_robot_still(rtctl_cell, rtctl_daemon) -> None:  # type: ignore[no-untyped-def]
-    cell = rtctl_cell()
+    cell = rtctl_cell(*shared_machine_cell())
     # The tracker is lost for 2 s, far past any staleness limit: the machine's (shared_machine_config,
     # 100 ms) keeps a VM stall after the resume from holding the cut a second time (seen in CI).
     daemon = rtctl_daemon(cell, "--path", str(EXAMPLE), "--feed-scale", "5", config=shared_machine_config())
@@ -104,7 +104,7 @@ def test_losing_the_tracker_mid_path_holds_the_robot_still(rtctl_cell, rtctl_dae
 
 
 def test_bad_packets_never_crash_the_daemon_or_move_the_robot(rtctl_cell, rtctl_daemon) -> None:  # type: ignore[no-untyped-def]
-    cell = rtctl_cell()
+    cell = rtctl_cell(*shared_machine_cell())
     daemon = rtctl_daemon(cell, "--path", str(EXAMPLE), "--feed-scale", "5", config=shared_machine_config())
     daemon.wait_state("running", "cut", timeout_s=60)
     foreign = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -157,7 +157,7 @@ def test_bad_packets_never_crash_the_daemon_or_move_the_robot(rtctl_cell, rtctl_
 def test_absolute_mode_and_the_12ms_cycle_follow_the_path(
     rtctl_cell, rtctl_daemon, cell_args, config
 ) -> None:  # type: ignore[no-untyped-def]
-    cell = rtctl_cell(*cell_args)
+    cell = rtctl_cell(*shared_machine_cell(*cell_args))
     daemon = rtctl_daemon(
         cell, "--path", str(EXAMPLE), "--feed-scale", "5", config=shared_machine_config(config)
     )

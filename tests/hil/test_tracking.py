@@ -12,7 +12,7 @@ import pytest
 from rtctl.examples import TIP_Z_MM, thesis_cut_path
 from rtctl.recording import load_recording
 from rtctl.summary import summarize
-from rtctl.testing.plugin import shared_machine_config
+from rtctl.testing.plugin import shared_machine_cell, shared_machine_config
 
 pytestmark = pytest.mark.hil
 
@@ -37,7 +37,7 @@ def cut(
     inject: str | None = None,
     tracker_kind: str = "at960",
 ) -> dict[str, Any]:
-    cell = rtctl_cell(*cell_args, tracker_kind=tracker_kind)
+    cell = rtctl_cell(*shared_machine_cell(*cell_args), tracker_kind=tracker_kind)
     daemon = rtctl_daemon(cell, "--path", EXAMPLE, *FAST, config=shared_machine_config(config))
     daemon.wait_state("running", "cut", timeout_s=60)
     if inject:
@@ -82,7 +82,7 @@ def test_joint_correction_mode_follows_as_well_as_cartesian(rtctl_cell, rtctl_da
 
 @pytest.mark.parametrize("then", ["resume", "stop"])
 def test_beam_break_holds_within_one_cycle_then_resume_or_abort(rtctl_cell, rtctl_daemon, then: str) -> None:  # type: ignore[no-untyped-def]
-    cell = rtctl_cell()
+    cell = rtctl_cell(*shared_machine_cell())
     daemon = rtctl_daemon(cell, "--path", EXAMPLE, *FAST, config=shared_machine_config())
     daemon.wait_state("running", "cut", timeout_s=60)
     time.sleep(0.3)
