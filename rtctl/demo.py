@@ -142,6 +142,7 @@ def summarize(results: list[ThicknessResult], feed_scale: float, wall_s: float) 
                 "cycles": r.robot["cycles"],
                 "late_replies": r.robot["late_replies"],
                 "rsi_stopped": r.robot["rsi_stopped"],
+                "rsi_stops": r.robot["rsi_timeouts"],  # a pass it interrupts is redone
                 "reply_latency_us": {k: round(v, 1) for k, v in lat.items() if k != "n"},
                 "tracking_error_mm": {
                     "with_feedback": {"rms": max(fb) if fb else None, "max": max(fbmax) if fbmax else None},
@@ -226,7 +227,7 @@ def print_summary(s: dict[str, Any]) -> None:
         fb, ol = te["with_feedback"], te["without_feedback"] or {}
         print(
             f"{lp['thickness_mm']:g} mm cell: cycles {lp['cycles']}, late replies {lp['late_replies']} "
-            f"(RSI stopped: {lp['rsi_stopped']}), reply latency p50 {lat['p50']:.0f} µs "
+            f"(RSI stops: {lp['rsi_stops']}), reply latency p50 {lat['p50']:.0f} µs "
             f"p99 {lat['p99']:.0f} µs p99.9 {lat['p99.9']:.0f} µs max {lat['max']:.0f} µs"
         )
         print(

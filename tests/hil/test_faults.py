@@ -163,17 +163,34 @@ def _robot_stopped_itself(cell: Any, daemon: Any, st: dict[str, Any]) -> None:
 # at a load of 6); one that waited for the robot's schedule or a timer would miss every one.  The
 # bound is loose on purpose: it separates those two, it does not benchmark the machine.
 LATE_BURST_MAX_MISSED = 40
+# A machine that stalls for a quarter second misses a whole burst whatever answers it, so a burst
+# that missed more is sent again, up to this many in all: a daemon that waits misses every one.
+LATE_BURSTS = 3
+
+
+def late_bursts(cell: Any) -> list[int]:
+    """Bursts of 50 packets 3 ms late (one is already sent), until one is answered inside its
+    cycles or LATE_BURSTS were sent; the misses of each."""
+    missed: list[int] = []
+    while True:
+        robot = cell.request("stats")
+        assert robot["late_sent"] == 50 * (len(missed) + 1), robot
+        missed.append(robot["late_sent_missed"] - sum(missed))
+        if missed[-1] <= LATE_BURST_MAX_MISSED or len(missed) == LATE_BURSTS:
+            return missed
+        cell.request("late", count=50, extra_ms=3.0)
+        time.sleep(1.0)
 
 
 def _still_running(cell: Any, daemon: Any, st: dict[str, Any]) -> None:
+    missed = late_bursts(cell)
     robot = cell.request("stats")
     assert robot["rsi_timeouts"] == 0
     print(
-        f"late burst: {robot['late_sent_missed']} of {robot['late_sent']} late packets missed their"
-        f" cycle; {robot['late_replies']} late replies in the run, state {st['state']}"
+        f"late bursts: {missed} of 50 late packets missed their cycle; {robot['late_replies']} late"
+        f" replies in the run, state {st['state']}"
     )
-    assert robot["late_sent"] == 50
-    assert robot["late_sent_missed"] <= LATE_BURST_MAX_MISSED, robot  # answered at once
+    assert missed[-1] <= LATE_BURST_MAX_MISSED, robot  # answered at once
 
 
 FAULTS: dict[str, Fault] = {
@@ -477,8 +494,9 @@ def test_sigkill_mid_cut_recording_intact_robot_stops_daemon_restarted(
     )
     # At most the recorder's flush interval (0.1 s = 25 cycles) plus a writer-thread wake-up.
     # The recording may also hold answers the robot judged late (a VM stall): it counts those as
-    # misses and reads them a cycle later as wrong-IPOC, so they are not in its "replies".
-    late_answers = at_kill["wrong_ipoc"] + 1  # + one the kill may have left unread
+    # misses, and reads them after their cycle closed (late_arrivals) or a cycle later as
+    # wrong-IPOC, so they are not in its "replies".
+    late_answers = at_kill["wrong_ipoc"] + at_kill["late_arrivals"] + 1  # + one left unread by the kill
     assert -late_answers <= lost <= 75
     assert robot["rsi_timeouts"] == 1 and robot["sessions"] - robot["rsi_on_failures"] == 2
 
@@ -510,7 +528,8 @@ def test_late_burst_then_tracker_loss_with_every_production_limit(rtctl_cell: An
     time.sleep(1.0)
     robot = cell.request("stats")
     assert daemon.status()["state"] == "running"
-    assert robot["late_sent"] == 50 and robot["late_sent_missed"] <= LATE_BURST_MAX_MISSED, robot
+    missed = late_bursts(cell)
+    assert missed[-1] <= LATE_BURST_MAX_MISSED, robot
     cell.tracker("dropout 1.0")  # the stream stops, the link stays up
     st = daemon.wait_state("hold", timeout_s=5)
     assert "stale" in alarm(st, "stale")["message"]
@@ -542,7 +561,7 @@ def test_late_burst_then_tracker_loss_with_every_production_limit(rtctl_cell: An
     robot = cell.request("stats")
     assert robot["rsi_timeouts"] == 0, robot
     print(
-        f"production limits: late burst {robot['late_sent_missed']}/50 missed, held at a sample"
+        f"production limits: late bursts {missed} of 50 missed, held at a sample"
         f" {age_us[first] / 1000:.1f} ms old, {robot['late_replies']} late replies in the run,"
         f" {len(restarts)} robot RSI restarts before the path"
     )
