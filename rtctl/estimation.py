@@ -33,7 +33,6 @@ import math
 from dataclasses import dataclass, fields
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
@@ -41,9 +40,6 @@ from rtctl.errors import ConfigError, RtctlError
 from rtctl.geometry import quat_conj, quat_exp, quat_log, quat_mul, quat_wxyz_to_rot, rot_to_zyx_deg
 
 Vec = NDArray[np.float64]
-
-_I3 = np.arange(3)
-_I6 = np.arange(6)
 
 
 class EstimatorNotReady(RtctlError):
@@ -100,14 +96,18 @@ class PoseEstimator:
         w4 = (2.0 * math.pi * c.bandwidth_hz) ** 4
         # White-acceleration PSD per axis: mm²/s³ for x, y, z and rad²/s³ for r.
         self.accel_psd = np.array([w4 * s_pos**2 * dt] * 3 + [w4 * s_rot**2 * dt] * 3)
-        self._R = np.diag([s_pos**2] * 3 + [s_rot**2] * 3)
+        self._R = np.array([s_pos**2] * 3 + [s_rot**2] * 3)  # measurement variance per axis
         self._P0_vel = np.array([c.sigma_vel0_mm_s**2] * 3 + [math.radians(c.sigma_rate0_deg_s) ** 2] * 3)
         self.gate_nis = float(chi2.isf(c.gate_false_reject_prob, 6))
-        self._kf = KalmanFilter(dim_x=12, dim_z=6)
-        self._kf.H = np.hstack([np.eye(6), np.zeros((6, 6))])
-        self._kf.R = self._R.copy()
-        self._F = np.eye(12)
-        self._Q = np.zeros((12, 12))
+        # The model is six independent constant-velocity axes: F, Q, H and R are block-diagonal per
+        # axis (its value and its rate), and so the covariance stays.  The filter keeps each
+        # axis's 2×2 covariance as three vectors over the axes (P00 value, P01, P11 rate) and
+        # updates them in closed form: the same filter as a 12-state one, a quarter of its cost.
+        self._x = np.zeros(6)  # x, y, z (mm) and the rotation vector r (rad)
+        self._v = np.zeros(6)  # their rates
+        self._P00 = np.zeros(6)
+        self._P01 = np.zeros(6)
+        self._P11 = np.zeros(6)
         self.reset()
 
     # -- state --------------------------------------------------------------------------------
@@ -128,10 +128,10 @@ class PoseEstimator:
 
     def _init_on(self, t_s: float, p: Vec, q: tuple[float, float, float, float]) -> None:
         self._q_ref = q
-        x = np.zeros(12)
-        x[:3] = p
-        self._kf.x = x
-        self._kf.P = np.diag(np.concatenate([np.diag(self._R), self._P0_vel]))
+        self._x = np.zeros(6)
+        self._x[:3] = p
+        self._v = np.zeros(6)
+        self._P00, self._P01, self._P11 = self._R.copy(), np.zeros(6), self._P0_vel.copy()
         self._t_last = t_s
         self._initialised = True
         self._streak = 1
@@ -146,9 +146,9 @@ class PoseEstimator:
         """True after ``settle_samples`` accepted samples in a row with small covariance."""
         if not self._initialised or self._streak < self.config.settle_samples:
             return False
-        P = self._kf.P
-        pos_std = math.sqrt(max(P[0, 0], P[1, 1], P[2, 2]))
-        rot_std = math.degrees(math.sqrt(max(P[3, 3], P[4, 4], P[5, 5])))
+        P00 = self._P00
+        pos_std = math.sqrt(max(P00[0], P00[1], P00[2]))
+        rot_std = math.degrees(math.sqrt(max(P00[3], P00[4], P00[5])))
         return pos_std <= self.config.settle_pos_std_mm and rot_std <= self.config.settle_rot_std_deg
 
     # -- measurement update -------------------------------------------------------------------
@@ -179,20 +179,19 @@ class PoseEstimator:
         z[:3] = p
         z[3:] = quat_log(q_rel)
 
-        kf = self._kf
-        x_saved, P_saved = kf.x.copy(), kf.P.copy()
-        F, Q, a = self._F, self._Q, self.accel_psd
-        F[_I6, _I6 + 6] = dt
-        Q[_I6, _I6] = a * (dt**3 / 3.0)
-        Q[_I6, _I6 + 6] = Q[_I6 + 6, _I6] = a * (dt**2 / 2.0)
-        Q[_I6 + 6, _I6 + 6] = a * dt
-        kf.predict(F=F, Q=Q)
-        y = z - kf.x[:6]
-        S = kf.P[:6, :6] + self._R
-        nis = float(y @ np.linalg.solve(S, y))
+        # Predict (per axis: x += v·dt; P = F P Fᵀ + Q with the white-acceleration Q) ...
+        a = self.accel_psd
+        P00 = self._P00 + (2.0 * dt) * self._P01 + (dt * dt) * self._P11 + a * (dt**3 / 3.0)
+        P01 = self._P01 + dt * self._P11 + a * (dt * dt / 2.0)
+        P11 = self._P11 + a * dt
+        x = self._x + dt * self._v
+        # ... and gate the innovation: S is diagonal, so its NIS is a sum of squares.
+        S = P00 + self._R
+        y = z - x
+        nis = float(np.sum(y * y / S))
         self.last_nis = nis
         if nis > self.gate_nis:
-            kf.x, kf.P = x_saved, P_saved  # a rejected sample never changes the state
+            # A rejected sample never changes the state (nothing above was stored).
             self.rejected += 1
             self.consecutive_rejected += 1
             self._streak = 0
@@ -201,16 +200,19 @@ class PoseEstimator:
                 self.reinitialised += 1
                 self._init_on(t_s, p, q)
             return False
-        kf.update(z)
+        k0, k1 = P00 / S, P01 / S  # the gain, value and rate
+        self._x = x + k0 * y
+        self._v = self._v + k1 * y
+        self._P00, self._P01, self._P11 = (1.0 - k0) * P00, (1.0 - k0) * P01, P11 - k1 * P01
         self._t_last = t_s
         self.accepted += 1
         self._streak += 1
         self.consecutive_rejected = 0
-        r = kf.x[3:6]
+        r = self._x[3:6]
         if float(r @ r) > self.config.reanchor_rad**2:
             # Move the reference onto the estimate; rates are body rates and stay as they are.
             self._q_ref = quat_mul(self._q_ref, quat_exp(float(r[0]), float(r[1]), float(r[2])))
-            kf.x[3:6] = 0.0
+            self._x[3:6] = 0.0
         return True
 
     # -- outputs ------------------------------------------------------------------------------
@@ -221,10 +223,10 @@ class PoseEstimator:
     def predict_state(self, t_s: float) -> tuple[Vec, tuple[float, float, float, float]]:
         """Position (mm) and orientation quaternion (w, x, y, z) extrapolated to ``t_s``."""
         self._require()
-        x = self._kf.x
+        x, v = self._x, self._v
         dt = t_s - self._t_last
-        pos = x[:3] + x[6:9] * dt
-        rv = x[3:6] + x[9:12] * dt
+        pos = x[:3] + v[:3] * dt
+        rv = x[3:6] + v[3:6] * dt
         q = quat_mul(self._q_ref, quat_exp(float(rv[0]), float(rv[1]), float(rv[2])))
         return pos, q
 
@@ -250,9 +252,9 @@ class PoseEstimator:
     @property
     def velocity_mm_s(self) -> Vec:
         self._require()
-        return np.asarray(self._kf.x[6:9].copy())
+        return np.asarray(self._v[:3].copy())
 
     @property
     def position_std_mm(self) -> Vec:
         self._require()
-        return np.sqrt(np.diag(self._kf.P)[:3])
+        return np.sqrt(self._P00[:3])

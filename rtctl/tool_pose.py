@@ -121,7 +121,7 @@ class ToolPoseSource:
         """Feed the samples that arrived since the last cycle into the estimator.
 
         Called right after a reply has gone out, when the next robot packet is a cycle away, so
-        the filter's work (~60 µs a sample with filterpy) never sits between a packet and its
+        the filter's work (~40 µs a sample) never sits between a packet and its
         answer.  The next cycle's prediction extrapolates from these samples to its own time.
         """
         pending = self._pending
