@@ -273,19 +273,12 @@ class Krc4Emulator:
                 deadline += self.late_extra_ms / 1000.0
             _sleep_until(deadline)
             behind_s = time.perf_counter() - deadline
+            t0 = schedule_after_send(t0, behind_s)
             if behind_s > OWN_LATENESS_S:
-                # We are sending late: our process woke up late (a stalled VM) or the last cycle's
-                # own work ran over.  A real KRC4 never does.  Judged by the old schedule the reply
-                # would get only what is left of the cycle, and one miss would shorten the next
-                # window too (the wait for a reply that never came runs to the deadline, our work
-                # comes after it): a sensor that answers in 3 ms would miss every cycle once it
-                # missed one, and RSI would stop after Timeout of them.  The schedule moves on
-                # instead, so the sensor always has a whole cycle from the packet.
                 st.own_late_sends += 1
                 if behind_s > 0.5 * dt:
                     st.own_overruns += 1
                 st.max_own_lateness_ms = max(st.max_own_lateness_ms, behind_s * 1000.0)
-                t0 += behind_s
             pkt = self._packet(ipoc)
             t_send_ns = time.time_ns()
             if self.drop_next > 0:
@@ -367,6 +360,26 @@ class Krc4Emulator:
             st.replies += 1
             st.latencies_us.append((t_rx_ns - t_send_ns) / 1000.0)
             return np.array(parsed[1])
+
+
+def schedule_after_send(t0_s: float, behind_s: float) -> float:
+    """The schedule's origin (its tick k is at ``t0_s + k·cycle``) after a packet is sent
+    ``behind_s`` after its tick: moved on by that much if it is late, else as it was.
+
+    We send late when our process woke up late (a stalled VM) or the last cycle's own work ran
+    over; a real KRC4 never does.  The reply is due by the next tick.  Judged by the old
+    schedule it would get only what is left of the cycle, and one miss would shorten the next
+    window too (the wait for a reply that never came runs to the tick, our work comes after it):
+    a sensor that answers in 3 ms would miss cycle after cycle once it missed one.  Moved on, the
+    sensor always has a whole cycle from the packet.
+
+    >>> schedule_after_send(10.0, 0.0001)  # on time: within the sleep's own tolerance
+    10.0
+    >>> t0 = schedule_after_send(10.0, 0.0015)  # 1.5 ms late: the next tick is a cycle away
+    >>> round((t0 + 1 * 0.004) - (10.0 + 0.0015), 9)
+    0.004
+    """
+    return t0_s + behind_s if behind_s > OWN_LATENESS_S else t0_s
 
 
 def _sleep_until(deadline: float) -> None:

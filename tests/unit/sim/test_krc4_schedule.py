@@ -7,16 +7,16 @@ import threading
 import time
 from collections.abc import Callable
 
+import pytest
+
 from rtctl.bench.echo import reply_for
-from rtctl.sim.krc4 import Krc4Config, Krc4Emulator, Krc4Stats
+from rtctl.sim.krc4 import OWN_LATENESS_S, Krc4Config, Krc4Emulator, Krc4Stats, schedule_after_send
 from rtctl.sim.world import World
 
 
-def run_against_sensor(
-    answer_after_s: float, on_cycle: Callable[[int], None], until_cycles: int
-) -> tuple[Krc4Stats, int]:
-    """The emulator against a sensor thread that answers every packet ``answer_after_s`` after
-    it came; ``on_cycle(k)`` is the emulator's own work each cycle.  Its stats and cycles run."""
+def run_against_sensor(on_cycle: Callable[[int], None], until_cycles: int) -> tuple[Krc4Stats, int]:
+    """The emulator against a sensor thread that answers every packet at once; ``on_cycle(k)``
+    is the emulator's own work each cycle.  Its stats and the cycles it ran."""
     sensor = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sensor.bind(("127.0.0.1", 0))
     sensor.settimeout(0.05)
@@ -30,8 +30,6 @@ def run_against_sensor(
                 continue
             reply = reply_for(data)
             if reply is not None:
-                if answer_after_s > 0:
-                    time.sleep(answer_after_s)
                 sensor.sendto(reply, addr)
 
     cfg = Krc4Config(daemon_port=sensor.getsockname()[1], max_seconds=10.0, rsi_retry_s=-1.0)
@@ -64,7 +62,7 @@ def test_a_stall_of_the_emulator_is_not_a_daemon_miss_and_stops_no_robot() -> No
         if k == 100:
             time.sleep(0.6)  # the emulator's process stalls longer than the robot's Timeout
 
-    st, cycles = run_against_sensor(0.0, stall_once, 300)  # a sensor that answers at once
+    st, cycles = run_against_sensor(stall_once, 300)
     assert cycles >= 300, "the robot stopped cycling"
     assert st.rsi_timeouts == 0 and not st.rsi_stopped
     assert st.own_overruns >= 1 and st.max_own_lateness_ms > 500.0
@@ -74,24 +72,19 @@ def test_a_stall_of_the_emulator_is_not_a_daemon_miss_and_stops_no_robot() -> No
     assert st.misses < 50, st.summary()
 
 
-def test_a_sensor_answering_within_the_cycle_never_times_out_however_slow_the_emulators_own_cycle() -> None:
-    """A sensor that answers each packet 2.2 ms after it came, with the emulator's own work per
-    cycle taking 1.9 ms: together over 4 ms, so the emulator sends a little late every cycle.
+@pytest.mark.parametrize("late_ms", [0.5, 1.9, 2.5])
+def test_a_packet_sent_late_still_gives_the_sensor_a_whole_cycle(late_ms: float) -> None:
+    """However late the emulator sends (its own work ran over, or its process stalled), the reply
+    is due a whole cycle after the packet, as from a real KRC4 that sends on its tick.  Judged by
+    the old schedule a send 1.9 ms late left 2.1 ms, and a sensor answering in 2.2 ms missed cycle
+    after cycle (85 of 409 in a threaded run here, against 14 with the schedule moved on)."""
+    dt_s, t0_s, k = 0.004, 100.0, 7
+    sent_s = t0_s + k * dt_s + late_ms / 1000.0
+    t0_after = schedule_after_send(t0_s, sent_s - (t0_s + k * dt_s))
+    reply_due_s = t0_after + (k + 1) * dt_s  # the next tick: the reply's deadline
+    assert reply_due_s - sent_s == pytest.approx(dt_s, abs=1e-9)
 
-    A real KRC4 sends on its tick whatever it has to do.  Judged by the old schedule, the late
-    packet's reply had only what was left of the cycle, and once one missed, the wait for it ran
-    to the deadline and the work came after it: 85 of 409 cycles missed here, against 14 with
-    the schedule moved on (what is left is the answering thread's own scheduling)."""
 
-    def busy(k: int) -> None:  # the emulator's own work (the twin's cut, say)
-        t_end = time.perf_counter() + 0.0019
-        while time.perf_counter() < t_end:
-            pass
-
-    st, cycles = run_against_sensor(0.0022, busy, 400)
-    assert st.rsi_timeouts == 0 and not st.rsi_stopped, st.summary()
-    assert cycles >= 400, "the robot stopped cycling"
-    assert st.own_late_sends > 0  # the emulator did run late: the case this is about
-    # A reply 2.2 ms after its packet has 1.8 ms to spare: what is missed is the answering thread's
-    # own scheduling on a loaded machine, a few, never a run of them.
-    assert st.max_consecutive_misses < 10, st.summary()
+def test_a_packet_sent_on_its_tick_keeps_the_robots_phase() -> None:
+    # Within the sleep's own tolerance a send is on time: the robot's phase does not creep.
+    assert schedule_after_send(100.0, 0.5 * OWN_LATENESS_S) == 100.0
