@@ -79,6 +79,7 @@ class _Result:
     err: np.ndarray
     sample: TrackerSample | None
     now: float  # the time it was computed for (the packet's, monotonic s)
+    tracker_age_us: int  # the sample's age as the staleness limit judged it then; -1: no sample
     state: State
     phase: Phase
     sp: np.ndarray
@@ -523,7 +524,10 @@ class Controller:
         else:
             err = np.full(6, np.nan)
         self.stats.err_norm_mm = float(np.linalg.norm(err[:3]))
-        return _Result(delta, meas, err, sample, now, self.state, self.phase, self.sp)
+        # The age the staleness limit judged, kept for the recording: recomputed when a prepared
+        # reply is committed, the robot's clock would already count the packet it answered.
+        age_us = int(self.pose_source.age_ms(sample, now) * 1000.0) if sample else -1
+        return _Result(delta, meas, err, sample, now, age_us, self.state, self.phase, self.sp)
 
     def _send_out(
         self, delta: np.ndarray, q: tuple[float, ...] | None, step: _PathStep | None = None
@@ -571,7 +575,7 @@ class Controller:
                 *(float(v) for v in r.err),
                 *out,
                 int(sample.status) if sample else -1,
-                int(self.pose_source.age_ms(sample, r.now) * 1000.0) if sample else -1,
+                r.tracker_age_us,
                 sample.seq if sample else -1,
                 self.estimator.rejected if self.estimator is not None else -1,
                 reply,
