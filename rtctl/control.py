@@ -169,7 +169,7 @@ class Controller:
         self.retract_checks: list[Callable[[], str | None]] = []
         self.retracted = False  # backed off after a spindle fault: only a new start moves on
         self._joint = config.rsi.correction == "joint"
-        self.rsi = RsiSession(config.rsi.cycle_ms, cartesian=not self._joint)
+        self.rsi = RsiSession(config.rsi.cycle_ms)
         self.pose_source.robot_ms_since = self.rsi.robot_ms_since  # a sample's age on the robot's clock
         self.sp_prev = np.zeros(6)  # the setpoint the last increment led to
         self.robot_model: RobotModel | None = None
@@ -535,27 +535,26 @@ class Controller:
         """Account for the increment and turn it into the reply's values for the RSI mode;
         ``step``: where the path was before this cycle (None: the cycle did not run the path)."""
         rsi = self.rsi
-        rsi.sent(delta, step)
+        if not self._joint:
+            rsi.sent(delta, step)
+            self._last_delta = delta
+            return tuple(float(v) for v in (self.total if self.cfg.rsi.mode == "absolute" else delta))
+        dq = np.zeros(6)
+        if np.any(delta):
+            if q is None or self.robot_model is None:
+                # Cannot convert without the joint angles: stay still and say why.
+                delta = np.zeros(6)
+                if self.state is State.RUNNING:
+                    self._hold(
+                        HoldCause.NO_JOINTS, "no_joints", "joint corrections need AIPos/ASPos in the packets"
+                    )
+            else:
+                dq = self.robot_model.cartesian_to_joint_correction(q, delta)
+        # Kept with its Cartesian increment: a late reply's joint step comes back out of the
+        # joint total, and its path step is undone, as in Cartesian mode (RsiSession).
+        rsi.sent(delta, step, dq)
         self._last_delta = delta
-        if self._joint:
-            dq = np.zeros(6)
-            if np.any(delta):
-                if q is None or self.robot_model is None:
-                    # Cannot convert without the joint angles: stay still and say why.
-                    rsi.take_back(delta)
-                    if self.state is State.RUNNING:
-                        self._hold(
-                            HoldCause.NO_JOINTS,
-                            "no_joints",
-                            "joint corrections need AIPos/ASPos in the packets",
-                        )
-                else:
-                    dq = self.robot_model.cartesian_to_joint_correction(q, delta)
-            rsi.total_joint_deg += dq
-            out_vec = self.total_joint_deg if self.cfg.rsi.mode == "absolute" else dq
-        else:
-            out_vec = self.total if self.cfg.rsi.mode == "absolute" else delta
-        return tuple(float(v) for v in out_vec)
+        return tuple(float(v) for v in (self.total_joint_deg if self.cfg.rsi.mode == "absolute" else dq))
 
     def _record_row(self, ipoc: int, t_rx_ns: int, r: _Result, out: tuple[float, ...], reply: str) -> None:
         if self._record is None:

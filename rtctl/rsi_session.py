@@ -35,11 +35,8 @@ SILENCE_S = 0.2
 class RsiSession:
     """IPOC, Delay and C of the robot's current RSI session."""
 
-    def __init__(self, cycle_ms: int, cartesian: bool) -> None:
+    def __init__(self, cycle_ms: int) -> None:
         self.cycle_ms = cycle_ms  # rsi.cycle_ms: what the robot's IPOC steps must agree with
-        # Lost increments are taken back in Cartesian mode; a joint increment is converted from
-        # a Cartesian one against the packet's joint angles, so it has no such bookkeeping.
-        self.cartesian = cartesian
         self.p0: np.ndarray | None = None  # robot pose at RSI_ON (RIst of the session's first packet)
         self.total = np.zeros(6)  # accumulated Cartesian correction C, mm and deg
         self.total_joint_deg = np.zeros(6)  # accumulated joint correction (joint mode)
@@ -48,10 +45,11 @@ class RsiSession:
         # Smallest IPOC step of the session: the robot's cycle in ms (a lost packet only makes a
         # step larger).  The one robot-side RSI setting its packets reveal; see cycle_mismatch.
         self.min_ipoc_step: int | None = None
-        # Increments sent, newest last, each with the caller's note of how to undo its cycle: a
-        # late reply's increment is never applied by the robot (it says so by raising <Delay>), so
-        # it is taken back out of C (_forget_lost), in either mode.
-        self._sent: deque[tuple[np.ndarray, object]] = deque(maxlen=32)
+        # Increments sent, newest last: the Cartesian one, the joint one it became (joint mode,
+        # else None) and the caller's note of how to undo its cycle.  A late reply's increment is
+        # never applied by the robot (it says so by raising <Delay>), so it is taken back out of
+        # the totals (_forget_lost), in either correction mode and either RSI mode.
+        self._sent: deque[tuple[np.ndarray, np.ndarray | None, object]] = deque(maxlen=32)
         # The notes of the increments this packet's <Delay> took back, oldest first.
         self.lost: list[object] = []
         self.restarts = 0  # sessions after the first
@@ -114,24 +112,23 @@ class RsiSession:
         self.total = np.zeros(6)
         self.total_joint_deg = np.zeros(6)
 
-    def sent(self, delta: np.ndarray, note: object = None) -> None:
-        """This cycle's Cartesian increment went out: the robot adds it to C (if it is in time).
+    def sent(self, delta: np.ndarray, note: object = None, joint_deg: np.ndarray | None = None) -> None:
+        """This cycle's increment went out: the robot adds it to C (if it is in time).
 
-        ``note`` comes back in :attr:`lost` if the robot says the reply was late: what the caller
-        needs to undo the cycle (the controller puts the path back where it was).
+        ``delta`` is the Cartesian increment (mm, deg); in joint mode ``joint_deg`` is the joint
+        increment the reply carries for it.  ``note`` comes back in :attr:`lost` if the robot says
+        the reply was late: what the caller needs to undo the cycle (the controller puts the path
+        back where it was).
         """
         self.total += delta
-        if self.cartesian:
-            self._sent.append((delta, note))
+        if joint_deg is not None:
+            self.total_joint_deg += joint_deg
+        self._sent.append((delta, joint_deg, note))
 
     def seal(self) -> None:
         """The cycles sent so far can no longer be undone (an operator command came between):
         their increments are still taken back if late, but without their notes."""
-        self._sent = deque(((d, None) for d, _ in self._sent), maxlen=self._sent.maxlen)
-
-    def take_back(self, delta: np.ndarray) -> None:
-        """A joint-mode increment not sent after all (no joint angles to convert it)."""
-        self.total -= delta
+        self._sent = deque(((d, q, None) for d, q, _ in self._sent), maxlen=self._sent.maxlen)
 
     def _forget_lost(self, n_late: int) -> None:
         """The robot counted ``n_late`` more late replies: their increments never moved it.
@@ -139,13 +136,13 @@ class RsiSession:
         True in both modes with the right HOLDON: ``#RELATIVE`` + HOLDON=0 adds nothing for a
         missed reply, ``#ABSOLUTE`` + HOLDON=1 keeps the last total it got.  C then stays what
         the robot has, and the next reply's total is one limited step from it, not a catch-up
-        jump of every step the robot missed.
+        jump of every step the robot missed.  The same holds for AKorr's joint totals.
         """
-        if not self.cartesian:
-            return
         for _ in range(min(max(n_late, 0), len(self._sent))):
-            delta, note = self._sent.pop()
+            delta, joint_deg, note = self._sent.pop()
             self.total -= delta
+            if joint_deg is not None:
+                self.total_joint_deg -= joint_deg
             self.lost.insert(0, note)
 
     @property

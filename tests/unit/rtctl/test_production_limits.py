@@ -64,6 +64,12 @@ class Cell:
         self.samples_per_cycle: int | None = None  # None: the AT960's 1 kHz
         self.tracker_status: TrackerStatus | None = TrackerStatus.OK  # None: no samples at all
         self.ipoc = 100_000
+        self.late = 0  # the robot's <Delay>: replies it got too late to apply
+        self.drop_next = False  # the next reply reaches the robot too late
+        # Joint corrections: the robot applies AKorr to its joint angles, its pose follows them.
+        model = self.ctl.robot_model
+        self.q0_deg = model.inverse_kinematics(start, Q_HOME) if model is not None else np.array(Q_HOME)
+        self.q_deg = self.q0_deg.copy()
 
     def step(self, dt_s: float = CYCLE_S) -> tuple[float, ...]:
         """One packet ``dt_s`` after the last, its reply applied the way the robot applies it."""
@@ -75,16 +81,24 @@ class Cell:
                 self.tracker.put(self.commanded + self.error, self.tracker_status)
         self.clock.t_s = t_s
         here = tuple(float(v) for v in self.commanded)
-        q = Q_HOME if self.joints else None
-        pkt = RobotPacket(self.ipoc, here, here, q, q, 0)  # type: ignore[arg-type]
+        q = tuple(float(v) for v in self.q_deg) if self.joints else None
+        pkt = RobotPacket(self.ipoc, here, here, q, q, self.late)  # type: ignore[arg-type]
         self.ipoc += 4
         out = self.ctl.cycle(pkt, round(self.clock.t_s * 1e9))
         self.ctl.after_reply()
-        if not self.frozen and not self.ctl._joint:
-            if self.ctl.cfg.rsi.mode == "relative":
-                self.commanded = self.commanded + np.array(out)
-            else:
-                self.commanded = self.start + np.array(out)
+        relative = self.ctl.cfg.rsi.mode == "relative"
+        if self.drop_next:
+            self.drop_next, self.late = False, self.late + 1
+        elif self.frozen:
+            pass
+        elif self.ctl._joint:
+            self.q_deg = self.q_deg + np.array(out) if relative else self.q0_deg + np.array(out)
+            if self.ctl.robot_model is not None:
+                self.commanded = self.ctl.robot_model.tool_pose_in_base(self.q_deg)
+        elif relative:
+            self.commanded = self.commanded + np.array(out)
+        else:
+            self.commanded = self.start + np.array(out)
         return out
 
     def start_path(self) -> None:
@@ -396,6 +410,33 @@ def test_joint_corrections_without_joint_angles_hold_at_the_first_move(joints: b
         assert cell.ctl.state is State.HOLD and cell.ctl.alarms[-1].code == "no_joints"
         assert out == ZERO6
         assert np.array_equal(cell.ctl.total, np.zeros(6))  # nothing counted as sent
+
+
+@pytest.mark.parametrize("mode", ["relative", "absolute"])
+def test_joint_replies_the_robot_got_too_late_hold_the_path_back(mode: str) -> None:
+    """A stall of 25 late replies mid-cut in joint mode: the robot stood still for them, and the
+    path waits for it (as in Cartesian mode) instead of running 25 steps, 1.4 mm, ahead."""
+    cfg = Config()
+    cfg = replace(cfg, rsi=replace(cfg.rsi, correction="joint", mode=mode))
+    cell = Cell(cfg)
+    cell.cut()
+    for _ in range(300):  # up to the cut's feed
+        cell.step()
+    q_before = cell.q_deg.copy()
+    for _ in range(25):
+        cell.drop_next = True
+        cell.step()
+    assert np.array_equal(cell.q_deg, q_before)  # the robot really stood still
+    cell.step()  # Delay +25: the path goes back to before the first lost step
+    assert cell.ctl.stats.lost_steps_redone == 25
+    worst = 0.0
+    for _ in range(200):
+        cell.step()
+        worst = max(worst, float(deviation_from_nominal(cell)[:3].max()))
+    assert cell.ctl.state is State.RUNNING
+    assert worst < 0.2, worst  # the feedback's own lead, not a 1.4 mm gap to chase
+    # The joint total is what the robot holds: absolute replies carry no catch-up jump.
+    assert np.allclose(cell.ctl.rsi.total_joint_deg, cell.q_deg - cell.q0_deg, atol=1e-9)
 
 
 # ------------------------------------------------------------------ spindle fault while blind

@@ -23,7 +23,7 @@ def feed(s: RsiSession, ipocs: list[int], send: bool = True) -> list[bool]:
 
 
 def test_the_first_packet_opens_a_session_at_the_robots_pose_with_no_correction() -> None:
-    s = RsiSession(4, cartesian=True)
+    s = RsiSession(4)
     assert s.blocker(0.0) == "robot not connected (no RSI packets)"
     assert feed(s, [1000, 1004, 1008]) == [True, False, False]
     assert s.p0 is not None and tuple(s.p0) == START
@@ -31,7 +31,7 @@ def test_the_first_packet_opens_a_session_at_the_robots_pose_with_no_correction(
 
 
 def test_motion_waits_for_a_steady_session() -> None:
-    s = RsiSession(4, cartesian=True)
+    s = RsiSession(4)
     ipocs = [1000 + 4 * k for k in range(MIN_SESSION_CYCLES)]
     feed(s, ipocs[:-1])
     now = ipocs[-2] / 1000.0
@@ -46,7 +46,7 @@ def test_motion_waits_for_a_steady_session() -> None:
     [(RSI_RESTART_GAP_MS + 1, "a jump past the restart gap"), (0, "the same IPOC"), (-100, "backwards")],
 )
 def test_a_restarted_rsi_is_a_new_session_and_its_corrections_are_gone(after_ms: int, why: str) -> None:
-    s = RsiSession(4, cartesian=True)
+    s = RsiSession(4)
     feed(s, [1000 + 4 * k for k in range(MIN_SESSION_CYCLES)])
     assert s.last_ipoc is not None
     assert feed(s, [s.last_ipoc + after_ms], send=False) == [True], why
@@ -54,13 +54,13 @@ def test_a_restarted_rsi_is_a_new_session_and_its_corrections_are_gone(after_ms:
 
 
 def test_a_gap_up_to_the_restart_gap_is_lost_packets_not_a_new_session() -> None:
-    s = RsiSession(4, cartesian=True)
+    s = RsiSession(4)
     assert feed(s, [1000, 1000 + RSI_RESTART_GAP_MS]) == [True, False]
     assert s.restarts == 0
 
 
 def test_increments_the_robot_got_too_late_are_taken_back_out_of_c() -> None:
-    s = RsiSession(4, cartesian=True)
+    s = RsiSession(4)
     # Sent after 1000, 1004, 1008; the packet at 1012 says two replies came too late.
     feed(s, [1000, 1004, 1008], send=True)
     s.on_packet(RobotPacket(1012, START, delay=2), 1.012)
@@ -71,28 +71,31 @@ def test_increments_the_robot_got_too_late_are_taken_back_out_of_c() -> None:
 
 
 def test_a_delay_larger_than_the_increments_kept_takes_back_only_those() -> None:
-    s = RsiSession(4, cartesian=True)
+    s = RsiSession(4)
     feed(s, [1000])
     s.on_packet(RobotPacket(1004, START, delay=40), 1.004)
     assert np.allclose(s.total, np.zeros(6))
 
 
-def test_joint_mode_keeps_no_increments_to_take_back() -> None:
-    s = RsiSession(4, cartesian=False)
-    feed(s, [1000, 1004])
-    s.on_packet(RobotPacket(1008, START, delay=1), 1.008)
-    assert np.allclose(s.total, 2 * STEP)  # the joint total is what counts there
-    s.take_back(STEP)
-    assert np.allclose(s.total, STEP)
+def test_joint_increments_the_robot_got_too_late_come_back_out_of_both_totals() -> None:
+    s = RsiSession(4)
+    dq = np.array([0.0, 0.002, -0.001, 0.0, 0.0, 0.0])
+    for k, ipoc in enumerate([1000, 1004, 1008]):
+        s.on_packet(RobotPacket(ipoc, START, delay=0), ipoc / 1000.0)
+        s.sent(STEP, note=k, joint_deg=dq)
+    assert np.allclose(s.total_joint_deg, 3 * dq)
+    s.on_packet(RobotPacket(1012, START, delay=2), 1.012)
+    assert np.allclose(s.total_joint_deg, dq) and np.allclose(s.total, STEP)
+    assert s.lost == [1, 2]  # the notes of the two lost cycles, oldest first
 
 
 def test_a_robot_on_another_cycle_is_named_once_steady() -> None:
-    s = RsiSession(4, cartesian=True)
+    s = RsiSession(4)
     feed(s, [1000 + 12 * k for k in range(MIN_SESSION_CYCLES)])
     reason = s.blocker(s.last_rx_mono_s)
     assert reason is not None and "advances by 12 ms a packet but rsi.cycle_ms = 4" in reason
     assert "0.333x its speed" in reason
     # A lost packet only lengthens one step: the smallest step is the cycle.
-    ok = RsiSession(4, cartesian=True)
+    ok = RsiSession(4)
     feed(ok, [1000, 1008, *(1012 + 4 * k for k in range(MIN_SESSION_CYCLES))])
     assert ok.cycle_mismatch() is None
