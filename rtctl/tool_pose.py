@@ -56,19 +56,26 @@ class ToolPoseSource:
         est = self.estimator
         if est is None:
             return self.measure(sample)
-        if est.initialised and now - est.t_last_s <= self._stale_s:
+        if not est.initialised:
+            return None
+        since_s = self._since_s(est.t_last_s, now)
+        if since_s > self._stale_s:
             # An estimate that has seen no sample for longer than the staleness limit (the first
             # cycle after a re-lock: this cycle's samples are fed after the reply) would
             # extrapolate the pose from before the loss: no measurement this cycle instead.
-            return est.predict_pose(now + self._lead_s)
-        return None
+            return None
+        # Extrapolated by the robot's time since the newest sample, not the wall's (age_ms): a
+        # cell that stalled as a whole (robot, tracker and all, as an emulated one can) did not
+        # move meanwhile, and 12 ms of wall time at 14 mm/s would be a phantom 0.17 mm error that
+        # the PID then steers against.
+        return est.predict_pose(est.t_last_s + since_s + self._lead_s)
 
     def settled(self, now: float) -> bool:
         """The estimate has settled on fresh samples (always, without an estimator): what an
         automatic resume after a tracker loss waits for.  Settled on samples from before the loss
         is not settled."""
         est = self.estimator
-        return est is None or (est.settled and now - est.t_last_s <= self._stale_s)
+        return est is None or (est.settled and self._since_s(est.t_last_s, now) <= self._stale_s)
 
     def blocker(self, now: float) -> str | None:
         """Why the tracker may not steer the robot now, or None."""
@@ -100,9 +107,13 @@ class ToolPoseSource:
         for none of that time.  Both figures bound the robot's motion since the sample, so the
         smaller one does too.
         """
-        wall_ms = (now - s.t_rx_mono_s) * 1000.0
-        robot_ms = self.robot_ms_since(s.t_rx_mono_s, now) if self.robot_ms_since is not None else None
-        return wall_ms if robot_ms is None else min(wall_ms, robot_ms)
+        return self._since_s(s.t_rx_mono_s, now) * 1000.0
+
+    def _since_s(self, t_s: float, now: float) -> float:
+        """Seconds from ``t_s`` to ``now`` (monotonic), the smaller of the wall's and the robot's."""
+        wall_s = now - t_s
+        robot_ms = self.robot_ms_since(t_s, now) if self.robot_ms_since is not None else None
+        return wall_s if robot_ms is None else min(wall_s, robot_ms / 1000.0)
 
     def _on_sample(self, s: TrackerSample) -> None:
         """Every tracker sample (1 kHz) into the estimator, in the base frame of the tool.

@@ -21,6 +21,7 @@ from rtctl.drivers.tracker import TrackerStatus
 from rtctl.errors import SafetyError
 from rtctl.examples import thesis_cut_path
 from rtctl.interlocks import InterlockConfig
+from rtctl.recording import RECORD_FIELDS
 from rtctl.rsi_session import MIN_SESSION_CYCLES
 from rtctl.safety import Phase, State
 from rtctl.testing.memory import MemoryTracker
@@ -55,7 +56,8 @@ class Cell:
     ) -> None:
         self.clock = Clock()
         self.tracker = MemoryTracker(self.clock)
-        self.ctl = Controller(cfg or Config(), self.tracker, clock=self.clock)
+        self.rows: list[tuple[object, ...]] = []  # the recording's rows (RECORD_FIELDS)
+        self.ctl = Controller(cfg or Config(), self.tracker, clock=self.clock, record=self.rows.append)
         self.start = start.copy()
         self.commanded = start.copy()
         self.error = np.zeros(6) if error is None else error  # tool pose − robot's commanded pose
@@ -201,6 +203,31 @@ def test_a_stall_the_robot_stood_still_through_is_not_a_stale_tracker() -> None:
     assert cell.ctl.state is State.RUNNING
     cell.step()  # 21 ms
     assert cell.ctl.state is State.HOLD and "stale (21.0 ms old)" in cell.ctl.alarms[-1].message
+
+
+def recorded_tool_pose(cell: Cell) -> np.ndarray:
+    """The tool pose the last cycle measured (the recording's m_x .. m_c)."""
+    i = RECORD_FIELDS.index("m_x")
+    return np.array(cell.rows[-1][i : i + 6], dtype=float)
+
+
+def test_a_stall_the_robot_stood_still_through_is_not_extrapolated_into_a_phantom_error() -> None:
+    """The whole cell stalls 12 ms mid-cut at 14 mm/s (robot and tracker: IPOC +4, no samples).
+    The estimate is predicted by the robot's clock since its newest sample, where the tool is,
+    not 16 ms on by the wall: 0.17 mm ahead, an error the PID would steer against."""
+    cfg = Config()
+    cell = Cell(replace(cfg, control=replace(cfg.control, feed_scale=10.0)))
+    cell.cut()
+    for _ in range(200):  # up to the cut's feed
+        cell.step()
+    off_mm = np.linalg.norm(recorded_tool_pose(cell)[:3] - cell.commanded[:3])
+    assert off_mm < 0.06  # one 4 ms step at 14 mm/s: the pose the reply's motion starts from
+    cell.clock.t_s += 0.012
+    cell.samples_per_cycle = 1  # the tracker stalled too: its next sample comes with the packet
+    before = cell.commanded.copy()
+    cell.step()
+    assert cell.ctl.state is State.RUNNING
+    assert np.linalg.norm(recorded_tool_pose(cell)[:3] - before[:3]) < off_mm + 0.01
 
 
 def test_a_backlog_of_robot_packets_read_with_the_tracker_gone_holds_by_the_robots_clock() -> None:
