@@ -147,6 +147,7 @@ class ThicknessResult:
     wall_s: float
     holds: int = 0
     cell: dict[str, Any] = field(default_factory=dict)  # the cell the predictions used, and its fit
+    late_redos: int = 0  # passes redone because the host did not run them in real time
 
     def cut(self, strategy: str) -> Cut:
         return next(c for c in self.cuts if c.strategy == strategy)
@@ -184,6 +185,21 @@ class HeldCut(RtctlError):
     """The daemon held the robot during a cut: redo it (the part is restored first)."""
 
 
+# A pass in which more than this share of the replies reached the robot too late (its <Delay>)
+# was not run in real time: on a host that starves the cell of CPU the robot stands still for
+# those cycles while its servo settles on its commanded pose, and the pass's figures measure the
+# host, not the controller.  A host that keeps the 4 ms cycle has ~0.1 %; the CI runs whose
+# tracking figures went past 0.1 mm had 16-20 % in the cut that did.
+LATE_REPLY_REDO_SHARE = 0.05
+
+
+def late_reply_share(first: dict[str, Any], last: dict[str, Any]) -> float:
+    """The share of the robot's packets between two daemon statuses whose replies it got too late."""
+    cycles = int(last.get("cycles", 0)) - int(first.get("cycles", 0))
+    late = int(last.get("robot_late_count", 0)) - int(first.get("robot_late_count", 0))
+    return max(late, 0) / cycles if cycles > 0 else 0.0
+
+
 def _robot_restarted(status: dict[str, Any]) -> bool:
     """The daemon's fault is the robot's RSI restart (an unacknowledged ``rsi_restart`` alarm)."""
     return any(a.get("code") == "rsi_restart" and not a.get("acked") for a in status.get("alarms") or [])
@@ -196,6 +212,7 @@ class _Session:
         self.cfg, self.cell, self.daemon, self.work = cfg, cell, daemon, work
         self.n = 0
         self.holds = 0
+        self.late_redos = 0  # passes redone for late replies (LATE_REPLY_REDO_SHARE)
 
     def run(self, path: ToolPath, label: str, timeout_s: float = 1200.0, redo_on_hold: bool = False) -> float:
         self.n += 1
@@ -209,10 +226,25 @@ class _Session:
         self._start(label)
         last_report = -1.0
         deadline = t0 + timeout_s
+        first: dict[str, Any] | None = None
         while time.monotonic() < deadline:
             st = self.daemon.api("status")
+            first = first or st
             self.cfg.on_status(label, st)
             if st["state"] == "done":
+                late = late_reply_share(first, st)
+                if (
+                    redo_on_hold
+                    and label != "retract"
+                    and late > LATE_REPLY_REDO_SHARE
+                    and self.late_redos < 50
+                ):
+                    self.late_redos += 1
+                    self.cfg.progress(
+                        f"    {label}: {100 * late:.0f} % of the replies reached the robot too late "
+                        f"(this machine did not run the cell in real time); the pass will be redone"
+                    )
+                    raise HeldCut(f"{100 * late:.0f} % late replies")
                 return time.monotonic() - t0
             if st["state"] == "hold" and self.holds < 50:
                 # A stale tracker sample holds the robot.  Mid-cut the held tool leaves a dwell
@@ -598,7 +630,17 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
         "data_driven_eps": eps,
     }
     return ThicknessResult(
-        t, cuts, planed, plan_info, robot, part, open_loop, time.monotonic() - t_start, s.holds, cell_info
+        t,
+        cuts,
+        planed,
+        plan_info,
+        robot,
+        part,
+        open_loop,
+        time.monotonic() - t_start,
+        s.holds,
+        cell_info,
+        s.late_redos,
     )
 
 

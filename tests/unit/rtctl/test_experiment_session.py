@@ -199,3 +199,53 @@ def test_any_other_fault_ends_the_pass_and_names_the_alarm(tmp_path: Path) -> No
     with pytest.raises(RtctlError, match=r"planing: daemon fault: .*correction_limit") as e:
         _session(d, tmp_path, []).run(thesis_cut_path(), "planing")
     assert not isinstance(e.value, HeldCut) and "ack" not in d.calls
+
+
+class FinishingDaemon:
+    """Starts the pass and finishes it; the robot counted ``late`` of the pass's 1000 replies late."""
+
+    def __init__(self, late: int) -> None:
+        self.late = late
+        self.polls = 0
+
+    def api(self, cmd: str, **_args: Any) -> dict[str, Any]:
+        if cmd == "start":
+            self.polls = 0
+        if cmd != "status":
+            return {"ok": True}
+        self.polls += 1
+        done = self.polls > 1  # the first poll after the start sees the pass running
+        return {
+            "robot_connected": True,
+            "tracker": {"connected": True},
+            "state": "done" if done else "running",
+            "phase": "cut",
+            "progress": 1.0 if done else 0.0,
+            "cycles": 5000 + (1000 if done else 0),
+            "robot_late_count": 7 + (self.late if done else 0),
+        }
+
+
+@pytest.mark.parametrize(("late", "redone"), [(50, False), (51, True)])
+def test_a_pass_with_more_than_5_percent_late_replies_is_redone(
+    tmp_path: Path, late: int, redone: bool
+) -> None:
+    said: list[str] = []
+    s = _session(FinishingDaemon(late), tmp_path, said)  # type: ignore[arg-type]
+    if redone:
+        with pytest.raises(HeldCut, match="5 % late replies"):
+            s.run(thesis_cut_path(), "compliant", redo_on_hold=True)
+        assert s.late_redos == 1 and s.holds == 0
+        assert "compliant: 5 % of the replies reached the robot too late" in said[-1]
+    else:
+        s.run(thesis_cut_path(), "compliant", redo_on_hold=True)
+        assert s.late_redos == 0 and not any("too late" in line for line in said)
+
+
+def test_the_last_try_of_a_pass_and_a_retract_keep_their_late_replies(tmp_path: Path) -> None:
+    # The last of the tries (redo_on_hold False) is the figure, late replies and all; a retract is
+    # in air, nothing to redo.
+    for label, redo in (("compliant", False), ("retract", True)):
+        s = _session(FinishingDaemon(400), tmp_path, [])  # type: ignore[arg-type]
+        s.run(thesis_cut_path(), label, redo_on_hold=redo)
+        assert s.late_redos == 0
