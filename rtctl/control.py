@@ -534,27 +534,26 @@ class Controller:
     ) -> tuple[float, ...]:
         """Account for the increment and turn it into the reply's values for the RSI mode;
         ``step``: where the path was before this cycle (None: the cycle did not run the path)."""
-        rsi = self.rsi
-        if not self._joint:
-            rsi.sent(delta, step)
-            self._last_delta = delta
-            return tuple(float(v) for v in (self.total if self.cfg.rsi.mode == "absolute" else delta))
-        dq = np.zeros(6)
-        if np.any(delta):
-            if q is None or self.robot_model is None:
-                # Cannot convert without the joint angles: stay still and say why.
-                delta = np.zeros(6)
-                if self.state is State.RUNNING:
-                    self._hold(
-                        HoldCause.NO_JOINTS, "no_joints", "joint corrections need AIPos/ASPos in the packets"
-                    )
-            else:
-                dq = self.robot_model.cartesian_to_joint_correction(q, delta)
-        # Kept with its Cartesian increment: a late reply's joint step comes back out of the
-        # joint total, and its path step is undone, as in Cartesian mode (RsiSession).
-        rsi.sent(delta, step, dq)
+        dq: np.ndarray | None = None  # the joint increment the reply carries (joint mode)
+        if self._joint:
+            dq = np.zeros(6)
+            if np.any(delta):
+                if q is None or self.robot_model is None:
+                    # Cannot convert without the joint angles: stay still and say why.
+                    delta = np.zeros(6)
+                    if self.state is State.RUNNING:
+                        why = "joint corrections need AIPos/ASPos in the packets"
+                        self._hold(HoldCause.NO_JOINTS, "no_joints", why)
+                else:
+                    dq = self.robot_model.cartesian_to_joint_correction(q, delta)
+        # Kept with its joint increment: a late reply's step comes back out of the totals, and its
+        # path step is undone (RsiSession), in either correction mode.
+        self.rsi.sent(delta, step, dq)
         self._last_delta = delta
-        return tuple(float(v) for v in (self.total_joint_deg if self.cfg.rsi.mode == "absolute" else dq))
+        absolute = self.cfg.rsi.mode == "absolute"
+        if dq is None:
+            return tuple(float(v) for v in (self.total if absolute else delta))
+        return tuple(float(v) for v in (self.total_joint_deg if absolute else dq))
 
     def _record_row(self, ipoc: int, t_rx_ns: int, r: _Result, out: tuple[float, ...], reply: str) -> None:
         if self._record is None:

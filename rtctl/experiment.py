@@ -195,8 +195,8 @@ LATE_REPLY_REDO_SHARE = 0.05
 
 def late_reply_share(first: dict[str, Any], last: dict[str, Any]) -> float:
     """The share of the robot's packets between two daemon statuses whose replies it got too late."""
-    cycles = int(last.get("cycles", 0)) - int(first.get("cycles", 0))
-    late = int(last.get("robot_late_count", 0)) - int(first.get("robot_late_count", 0))
+    cycles = int(last["cycles"]) - int(first["cycles"])
+    late = int(last["robot_late_count"]) - int(first["robot_late_count"])
     return max(late, 0) / cycles if cycles > 0 else 0.0
 
 
