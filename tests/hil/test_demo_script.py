@@ -99,6 +99,10 @@ def test_the_demo_plate_is_held_to_the_path_and_compensated(
     # redoes the pass.  The figures above are what that must not spoil; RSI's timing itself is
     # tested in tests/hil/test_faults.py and test_sgm.py.
     print(f"demo: {loop['rsi_stops']} RSI stops, {loop['late_replies']} late of {loop['cycles']} cycles")
+    # Every strategy was cut and scanned: a pass the harness gave up on (interrupted on every try)
+    # has no figures, and says why in its note.
+    refused = {k: v["note"] for k, v in row.items() if isinstance(v, dict) and v.get("error_mm") is None}
+    assert not refused, f"cuts without figures: {refused} (loop: {loop})"
     none = row["none"]["error_mm"]
     # Left thick, within 25 % of the thesis's 4 mm plate (table 3.1: 0.22 mm); the twin's fixture
     # was fitted to the 6 mm plate only (tests/hil/test_twin.py checks 3 mm alike).
