@@ -152,6 +152,7 @@ def summarize(results: list[ThicknessResult], feed_scale: float, wall_s: float) 
                 "max_cutting_force_n": r.part["max_force_n"],
                 "holds_resumed": r.holds,
                 "passes_redone_late": r.late_redos,  # the host starved the cell (experiment.py)
+                "real_time_wait_s": round(r.real_time_wait_s, 1),  # ... and for how long, after it
                 "wall_s": round(r.wall_s, 1),
             }
         )
@@ -240,8 +241,8 @@ def print_summary(s: dict[str, Any]) -> None:
         print(
             f"  twin physics per cycle p50 {st['p50']:.0f} µs p99 {st['p99']:.0f} µs; "
             f"peak cutting force {lp['max_cutting_force_n']:.0f} N; tracker-stale holds resumed "
-            f"{lp['holds_resumed']}; passes redone for late replies {lp['passes_redone_late']}; "
-            f"{lp['wall_s']:.0f} s"
+            f"{lp['holds_resumed']}; passes redone for late replies {lp['passes_redone_late']} "
+            f"(then waited {lp['real_time_wait_s']:.0f} s for real time); {lp['wall_s']:.0f} s"
         )
     for p in s.get("plots", []):
         print(f"wrote {p}")

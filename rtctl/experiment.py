@@ -148,6 +148,7 @@ class ThicknessResult:
     holds: int = 0
     cell: dict[str, Any] = field(default_factory=dict)  # the cell the predictions used, and its fit
     late_redos: int = 0  # passes redone because the host did not run them in real time
+    real_time_wait_s: float = 0.0  # waited after interrupted passes for the host to keep time again
 
     def cut(self, strategy: str) -> Cut:
         return next(c for c in self.cuts if c.strategy == strategy)
@@ -191,6 +192,14 @@ class HeldCut(RtctlError):
 # host, not the controller.  A host that keeps the 4 ms cycle has ~0.1 %; the CI runs whose
 # tracking figures went past 0.1 mm had 16-20 % in the cut that did.
 LATE_REPLY_REDO_SHARE = 0.05
+# After an interrupted pass the next one waits until the cell runs in real time again: at most this
+# share of late replies in a window of the robot standing still.  A starved host stays starved for
+# a minute or more (a CI run here: 16-34 % late replies in every pass for a minute, while the VM's
+# steal time was 30-40 %, and a cut's four tries were all spent in it), so redoing at once only
+# spends the tries.
+REAL_TIME_LATE_SHARE = 0.01
+REAL_TIME_WINDOW_S = 2.0
+REAL_TIME_WAIT_MAX_S = 120.0
 
 
 def late_reply_share(first: dict[str, Any], last: dict[str, Any]) -> float:
@@ -213,8 +222,39 @@ class _Session:
         self.n = 0
         self.holds = 0
         self.late_redos = 0  # passes redone for late replies (LATE_REPLY_REDO_SHARE)
+        self.interrupted = False  # the last pass ended in HeldCut: wait for real time (run)
+        self.real_time_wait_s = 0.0  # spent waiting for it, in all
+        self.clock, self.sleep = time.monotonic, time.sleep  # the tests inject both
+
+    def wait_for_real_time(self, label: str) -> None:
+        """Wait until the robot gets its replies in time again (REAL_TIME_LATE_SHARE over
+        REAL_TIME_WINDOW_S), for at most REAL_TIME_WAIT_MAX_S; then the pass starts anyway and is
+        judged by its own late replies, as every pass is."""
+        t0 = self.clock()
+        while True:
+            first = self.daemon.api("status")
+            self.sleep(REAL_TIME_WINDOW_S)
+            late = late_reply_share(first, self.daemon.api("status"))
+            waited = self.clock() - t0
+            if late <= REAL_TIME_LATE_SHARE or waited >= REAL_TIME_WAIT_MAX_S:
+                break
+        self.real_time_wait_s += waited
+        if waited > REAL_TIME_WINDOW_S * 1.5:
+            how = "in time again" if late <= REAL_TIME_LATE_SHARE else f"still {100 * late:.0f} % late"
+            self.cfg.progress(f"    {label}: waited {waited:.0f} s for the cell to run in real time ({how})")
 
     def run(self, path: ToolPath, label: str, timeout_s: float = 1200.0, redo_on_hold: bool = False) -> float:
+        """Run one pass to its end; its wall time (s).  HeldCut: redo it (see the callers)."""
+        if self.interrupted:
+            self.wait_for_real_time(label)
+            self.interrupted = False
+        try:
+            return self._run(path, label, timeout_s, redo_on_hold)
+        except HeldCut:
+            self.interrupted = True
+            raise
+
+    def _run(self, path: ToolPath, label: str, timeout_s: float, redo_on_hold: bool) -> float:
         self.n += 1
         f = self.work / f"{self.n:02d}-{label.replace(' ', '')}.path"
         save_path(path, f)
@@ -641,6 +681,7 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
         s.holds,
         cell_info,
         s.late_redos,
+        s.real_time_wait_s,
     )
 
 

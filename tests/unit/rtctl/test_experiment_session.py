@@ -249,3 +249,74 @@ def test_the_last_try_of_a_pass_and_a_retract_keep_their_late_replies(tmp_path: 
         s = _session(FinishingDaemon(400), tmp_path, [])  # type: ignore[arg-type]
         s.run(thesis_cut_path(), label, redo_on_hold=redo)
         assert s.late_redos == 0
+
+
+class StarvedThenQuietDaemon(FinishingDaemon):
+    """Idle between passes: ``late_per_poll`` gives the robot's late replies counted by each status
+    poll while it stands still (500 cycles a 2 s window); then the pass finishes in time."""
+
+    def __init__(self, late_per_poll: list[int]) -> None:
+        super().__init__(late=0)
+        self.late_per_poll = late_per_poll
+        self.idle_cycles, self.idle_late = 0, 0
+        self.started = False
+
+    def api(self, cmd: str, **args: Any) -> dict[str, Any]:
+        if cmd == "start":
+            self.started = True
+        if cmd != "status" or self.started:
+            return super().api(cmd, **args)
+        self.idle_cycles += 250
+        self.idle_late += self.late_per_poll.pop(0) if self.late_per_poll else 0
+        return {
+            "robot_connected": True,
+            "tracker": {"connected": True},
+            "state": "idle",
+            "cycles": self.idle_cycles,
+            "robot_late_count": self.idle_late,
+        }
+
+
+def _fake_time(s: _Session) -> list[float]:
+    now = [0.0]
+    s.clock = lambda: now[0]
+
+    def sleep(dt: float) -> None:
+        now[0] += dt
+
+    s.sleep = sleep
+    return now
+
+
+def test_a_pass_after_an_interrupted_one_waits_for_the_cell_to_keep_time_again(tmp_path: Path) -> None:
+    # 100 of 250 late in the first windows (a starved host), then 2 of 250: 0.8 %, in time.
+    d = StarvedThenQuietDaemon([0, 100, 0, 100, 0, 2])
+    said: list[str] = []
+    s = _session(d, tmp_path, said)  # type: ignore[arg-type]
+    _fake_time(s)
+    s.interrupted = True
+    s.run(thesis_cut_path(), "compliant", redo_on_hold=True)
+    assert s.real_time_wait_s == pytest.approx(6.0) and not s.interrupted
+    assert d.late_per_poll == []
+    assert "    compliant: waited 6 s for the cell to run in real time (in time again)" in said
+
+
+def test_the_wait_for_real_time_is_bounded_and_the_pass_then_runs(tmp_path: Path) -> None:
+    d = StarvedThenQuietDaemon([0, 100] * 100)
+    said: list[str] = []
+    s = _session(d, tmp_path, said)  # type: ignore[arg-type]
+    _fake_time(s)
+    s.interrupted = True
+    s.run(thesis_cut_path(), "compliant", redo_on_hold=True)
+    assert s.real_time_wait_s == pytest.approx(120.0) and d.started
+    assert "    compliant: waited 120 s for the cell to run in real time (still 40 % late)" in said
+
+
+def test_only_an_interrupted_pass_makes_the_next_one_wait(tmp_path: Path) -> None:
+    s = _session(FinishingDaemon(51), tmp_path, [])  # type: ignore[arg-type]
+    _fake_time(s)
+    s.run(thesis_cut_path(), "compliant", redo_on_hold=False)  # kept as it is: nothing to wait for
+    assert not s.interrupted
+    with pytest.raises(HeldCut):
+        s.run(thesis_cut_path(), "compliant", redo_on_hold=True)
+    assert s.interrupted and s.real_time_wait_s == 0.0
