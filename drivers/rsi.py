@@ -3,7 +3,9 @@
 The robot is the clock.  ``datagram_received`` answers each packet synchronously, so nothing else
 on the event loop can sit between a packet and its answer: it parses and checks the packet, then
 sends the reply prepared before it arrived if one fits (``prepared``, a :class:`PreparedReplies`),
-or else computes it now (the handler) and sends that.  Bookkeeping runs after the send.
+or else computes it now (the handler) and sends that.  Bookkeeping runs after the send.  A packet
+of the fast shape (rsi_protocol.fast_head) is checked whole before a prepared reply goes out, but
+only its IPOC and Delay are read then; its 24 numbers are read after the send.
 
 One answer per robot packet: a datagram from the robot's address whose IPOC can be read is
 answered exactly once, malformed or not (a bad one with the "stay still" correction).  A datagram
@@ -22,7 +24,17 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import Protocol, Self
 
-from rtctl.drivers.rsi_protocol import CART, JOINT, ReplyBuilder, RobotPacket, extract_ipoc, parse_robot
+from rtctl.drivers.rsi_protocol import (
+    CART,
+    JOINT,
+    FastHead,
+    ReplyBuilder,
+    RobotPacket,
+    extract_ipoc,
+    fast_head,
+    fast_packet,
+    parse_full,
+)
 from rtctl.errors import ProtocolError, RobotLinkError
 
 log = logging.getLogger(__name__)
@@ -34,8 +46,9 @@ SafeReply = Callable[[], tuple[float, ...]]
 class PreparedReplies(Protocol):
     """Replies made before their packet arrives (the runtime's rtctl/prepared.py)."""
 
-    def take(self, pkt: RobotPacket, t_rx_ns: int) -> bytes | None:
-        """The reply for this parsed packet, if one was prepared and still fits it."""
+    def take(self, ipoc: int, delay: int | None, t_rx_ns: int) -> bytes | None:
+        """The reply for the packet with this IPOC and Delay, if one was prepared and still fits
+        it.  The rest of the packet is read after the reply is sent, and given to ``committed``."""
         ...
 
     def committed(self, pkt: RobotPacket, t_rx_ns: int) -> None:
@@ -54,6 +67,14 @@ class LinkCounters:
     handler_errors: int = 0
     last_reply_ns: int = 0  # processing time of the last cycle (rx → sendto)
     max_reply_ns: int = 0
+
+
+def _whole(pkt: RobotPacket | None, head: FastHead | None) -> RobotPacket:
+    """The packet parsed in full, or the rest of one whose head the hot path read."""
+    if pkt is not None:
+        return pkt
+    assert head is not None
+    return fast_packet(head)
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -115,11 +136,15 @@ class RsiLink:
             self._warn("foreign", "ignored datagram from %s (not the robot %s)", addr[0], self.robot_address)
             return
         c.received += 1
+        pkt: RobotPacket | None = None
         try:
             if len(data) > self.max_datagram_bytes:
                 c.oversized += 1
                 raise ProtocolError(f"datagram of {len(data)} bytes exceeds {self.max_datagram_bytes}")
-            pkt = parse_robot(data)
+            # The fast shape is checked whole here, but its 24 numbers are read after the send.
+            head = fast_head(data)
+            if head is None:
+                pkt = parse_full(data)
         except Exception as exc:  # ProtocolError by contract; anything else is a parser bug, and
             # raising out of datagram_received would leave the robot's cycle unanswered.
             c.malformed += 1
@@ -132,10 +157,16 @@ class RsiLink:
             self._warn("malformed", "malformed RSI packet answered with hold: %s%s", what, exc)
             self._send(self.builder.build(ipoc, self.safe_reply()), addr, ipoc, t_rx)
             return
+        delay: int | None
+        if head is not None:
+            ipoc, delay = head[0], head[1]
+        else:
+            assert pkt is not None
+            ipoc, delay = pkt.ipoc, pkt.delay
         prep = self.prepared
         if prep is not None:
             try:
-                reply = prep.take(pkt, t_rx)
+                reply = prep.take(ipoc, delay, t_rx)
             except Exception:  # a bug there: the reply is computed now, as without preparation
                 c.handler_errors += 1
                 log.exception("prepared reply failed; computing this one on arrival")
@@ -145,19 +176,19 @@ class RsiLink:
                 self._transport.sendto(reply, addr)
                 t_tx = time.monotonic_ns()
                 try:
-                    prep.committed(pkt, t_rx)
+                    prep.committed(_whole(pkt, head), t_rx)
                 except Exception:
                     c.handler_errors += 1
                     log.exception("bookkeeping after a prepared reply failed")
-                self._sent(pkt.ipoc, t_rx, t_tx)
+                self._sent(ipoc, t_rx, t_tx)
                 return
         try:
-            corr = self.handler(pkt, t_rx)
+            corr = self.handler(_whole(pkt, head), t_rx)
         except Exception:  # a bug in the cycle must still leave the robot answered and still
             c.handler_errors += 1
             log.exception("control cycle failed; answering with hold")
             corr = self.safe_reply()
-        self._send(self.builder.build(pkt.ipoc, corr), addr, pkt.ipoc, t_rx)
+        self._send(self.builder.build(ipoc, corr), addr, ipoc, t_rx)
 
     def _send(self, reply: bytes, addr: tuple[str | object, ...], ipoc: int, t_rx: int) -> None:
         assert self._transport is not None

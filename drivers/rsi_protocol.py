@@ -42,21 +42,30 @@ class RobotPacket:
     delay: int | None = None  # robot's count of late sensor replies
 
 
-_NUM = r"(-?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)"
+# A number the fast path takes has at most 16 digits before its point and an exponent of at most
+# two digits, so every one it matches is finite as float() reads it (|x| < 1e16 * 1e99): a packet
+# of the fast shape is valid once matched, and its 24 conversions can wait until the reply is sent
+# (drivers/rsi.py).  A longer number is not an error: the full parser reads it, and refuses inf.
+_NUM = r"(-?[0-9]{1,16}(?:\.[0-9]*)?(?:[eE][-+]?[0-9]{1,2})?)"
+_S = r"[ \t\r\n]"  # XML's whitespace: \s would also take \v, \f and \x1c-\x1f, which XML refuses
 
 
 def _pose_re(name: str, keys: tuple[str, ...]) -> str:
-    return rf"<{name}\s+" + r"\s+".join(rf'{k}="{_NUM}"' for k in keys) + r"\s*/>\s*"
+    return rf"<{name}{_S}+" + rf"{_S}+".join(rf'{k}="{_NUM}"' for k in keys) + rf"{_S}*/>{_S}*"
 
 
-# The fast path: the element order of KUKA's own example config and of our emulator.
+# The fast path: the element order of KUKA's own example config and of our emulator.  A bytes
+# pattern, so the datagram is not decoded; strict enough that what it takes is well-formed XML
+# that the full parser reads the same (tests/fuzz/test_rsi_fuzz.py).
 _FAST = re.compile(
-    r'\s*<Rob\s+(?:TYPE|Type)="[^"<>]*"\s*>\s*'
-    + _pose_re("RIst", CART)
-    + _pose_re("RSol", CART)
-    + _pose_re("AIPos", JOINT)
-    + _pose_re("ASPos", JOINT)
-    + r'<Delay\s+D="([0-9]{1,20})"\s*/>\s*<IPOC>([0-9]{1,20})</IPOC>\s*</Rob>\s*'
+    (
+        rf'{_S}*<Rob{_S}+(?:TYPE|Type)="[A-Za-z0-9_.-]*"{_S}*>{_S}*'
+        + _pose_re("RIst", CART)
+        + _pose_re("RSol", CART)
+        + _pose_re("AIPos", JOINT)
+        + _pose_re("ASPos", JOINT)
+        + rf'<Delay{_S}+D="([0-9]{{1,20}})"{_S}*/>{_S}*<IPOC>([0-9]{{1,20}})</IPOC>{_S}*</Rob>{_S}*'
+    ).encode("ascii")
 )
 
 _IPOC_MAX = 2**63 - 1
@@ -80,23 +89,41 @@ def _finite(values: list[float], where: str) -> Pose6:
     return (values[0], values[1], values[2], values[3], values[4], values[5])
 
 
-def parse_fast(data: bytes) -> RobotPacket | None:
-    """The strict fast path; None when the datagram is not of that exact shape."""
-    m = _FAST.fullmatch(data.decode("ascii", "replace"))
+FastHead = tuple[int, int, re.Match[bytes]]  # IPOC, Delay, and the match the rest is read from
+
+
+def fast_head(data: bytes) -> FastHead | None:
+    """The hot path's check: IPOC and Delay of a datagram of the fast path's exact shape, or None.
+
+    A datagram it accepts is valid as a whole (see ``_NUM``); :func:`fast_packet` reads the rest.
+    """
+    m = _FAST.fullmatch(data)
     if m is None:
         return None
-    g = [float(x) for x in m.groups()[:24]]
     ipoc = int(m.group(26))
     if ipoc > _IPOC_MAX:
         raise ProtocolError("IPOC out of range")
+    return ipoc, int(m.group(25)), m
+
+
+def fast_packet(head: FastHead) -> RobotPacket:
+    """The whole packet of a datagram :func:`fast_head` accepted."""
+    ipoc, delay, m = head
+    g = [float(x) for x in m.groups()[:24]]
     return RobotPacket(
         ipoc,
-        _finite(g[0:6], "RIst"),
+        _finite(g[0:6], "RIst"),  # finite by the pattern; checked all the same, off the hot path
         _finite(g[6:12], "RSol"),
         _finite(g[12:18], "AIPos"),
         _finite(g[18:24], "ASPos"),
-        int(m.group(25)),
+        delay,
     )
+
+
+def parse_fast(data: bytes) -> RobotPacket | None:
+    """The strict fast path; None when the datagram is not of that exact shape."""
+    head = fast_head(data)
+    return None if head is None else fast_packet(head)
 
 
 def _pose(el: ET.Element | None, keys: tuple[str, ...], name: str) -> Pose6 | None:

@@ -95,18 +95,19 @@ class ReplyPreparer:
 
     # ----- the link's side (drivers/rsi.py, PreparedReplies) -----
 
-    def take(self, pkt: RobotPacket, t_rx_ns: int) -> bytes | None:
-        """The prepared reply's bytes if they fit this packet (then send them), else None."""
-        if pkt.ipoc == self._last_ipoc:
+    def take(self, ipoc: int, delay: int | None, t_rx_ns: int) -> bytes | None:
+        """The prepared reply's bytes if they fit the packet with this IPOC and Delay (then send
+        them), else None.  The link has checked the packet; its numbers are read after the send."""
+        if ipoc == self._last_ipoc:
             self._kind = "repeat"
             self.counts["repeat"] += 1
             return None
-        self._observe(pkt.ipoc, t_rx_ns)
+        self._observe(ipoc, t_rx_ns)
         p, self._prepared = self._prepared, None
         if p is None:
             self._fallback("early" if self._timer is not None else self._not_prepared)
             return None
-        kind = self._misfit(p, pkt, t_rx_ns)
+        kind = self._misfit(p, ipoc, delay, t_rx_ns)
         if kind is not None:
             self.ctl.discard(p)
             self._fallback(kind)
@@ -140,10 +141,10 @@ class ReplyPreparer:
             self._timer.cancel()
             self._timer = None
 
-    def _misfit(self, p: Prepared, pkt: RobotPacket, t_rx_ns: int) -> str | None:
-        if pkt.ipoc != p.ipoc:
+    def _misfit(self, p: Prepared, ipoc: int, delay: int | None, t_rx_ns: int) -> str | None:
+        if ipoc != p.ipoc:
             return "ipoc"
-        if (pkt.delay or 0) != p.delay:
+        if (delay or 0) != p.delay:
             return "delay"
         if self.ctl.generation != p.generation:
             return "changed"

@@ -26,6 +26,8 @@ from rtctl.drivers.rsi_protocol import (
     JOINT,
     RobotPacket,
     extract_ipoc,
+    fast_head,
+    fast_packet,
     parse_fast,
     parse_full,
     parse_robot,
@@ -129,6 +131,22 @@ def test_random_bytes_parse_or_raise_protocol_error(data: bytes) -> None:
 @example(rob(8).replace(b"<IPOC>8", b"<IPOC>-8"))
 def test_mutated_packets_parse_or_raise_protocol_error(data: bytes) -> None:
     parse_or_protocol_error(data)
+
+
+@given(st.one_of(valid_packets(), reordered_packets()).flatmap(lambda d: mutated(d)))
+@example(rob(8).replace(b'X="1470.0000"', b'X="9999999999999999.9e99"'))
+def test_a_datagram_the_hot_path_accepts_is_valid_whole(data: bytes) -> None:
+    """The link sends a prepared reply once ``fast_head`` accepts a datagram and reads its numbers
+    only after: so whatever it accepts must be a whole valid packet, the full parser's too."""
+    try:
+        head = fast_head(data)
+    except ProtocolError:
+        return
+    if head is None:
+        return
+    pkt = fast_packet(head)
+    check_packet(pkt)
+    assert pkt == parse_full(data)
 
 
 @given(valid_packets())
@@ -369,15 +387,18 @@ def test_a_bad_packet_with_a_readable_ipoc_is_answered_with_hold_and_that_ipoc()
     assert reply_correction(tr.sent[-1][0]) == (next_ipoc[0], [0.0] * 6)
 
 
-def test_a_parser_bug_still_answers_the_robot_with_hold(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Whatever the parser raises, nothing escapes the datagram callback: the robot is answered."""
+@pytest.mark.parametrize("which", ["fast_head", "parse_full"])
+def test_a_parser_bug_still_answers_the_robot_with_hold(monkeypatch: pytest.MonkeyPatch, which: str) -> None:
+    """Whatever either parser raises, nothing escapes the datagram callback: the robot is answered."""
     import rtctl.drivers.rsi as rsi
 
     def broken(_data: bytes) -> RobotPacket:
         raise IndexError("a bug")
 
     link, _ctl, tr, _, _timer = running_link()
-    monkeypatch.setattr(rsi, "parse_robot", broken)
+    if which == "parse_full":  # the hot path declines the shape, so the full parser is the one that fails
+        monkeypatch.setattr(rsi, "fast_head", lambda _data: None)
+    monkeypatch.setattr(rsi, which, broken)
     n0, malformed0 = len(tr.sent), link.counters.malformed
     link._on_datagram(rob(1004), ROBOT)
     assert len(tr.sent) == n0 + 1

@@ -6,7 +6,16 @@ import math
 
 import pytest
 
-from rtctl.drivers.rsi_protocol import CART, JOINT, ReplyBuilder, extract_ipoc, parse_full, parse_robot
+from rtctl.drivers.rsi_protocol import (
+    CART,
+    JOINT,
+    ReplyBuilder,
+    extract_ipoc,
+    fast_head,
+    fast_packet,
+    parse_full,
+    parse_robot,
+)
 from rtctl.errors import ProtocolError
 
 ROB = (
@@ -30,6 +39,41 @@ def test_both_root_spellings_parse_to_the_same_packet(attr: str) -> None:
 def test_fast_and_full_parser_agree() -> None:
     data = ROB.format(attr="TYPE").encode()
     assert parse_robot(data) == parse_full(data)
+
+
+def test_the_hot_path_reads_ipoc_and_delay_and_the_rest_after() -> None:
+    data = ROB.format(attr="TYPE").encode()
+    head = fast_head(data)
+    assert head is not None and head[:2] == (4711, 3)
+    assert fast_packet(head) == parse_full(data)
+
+
+@pytest.mark.parametrize(
+    ("old", "new"),
+    [
+        ('X="1500.5"', 'X="1.5e100"'),  # a three-digit exponent
+        ('X="1500.5"', 'X="12345678901234567"'),  # 17 digits before the point
+    ],
+)
+def test_a_number_beyond_the_fast_bounds_is_read_by_the_full_parser(old: str, new: str) -> None:
+    """The fast pattern's bounds keep every number it takes finite; a finite number beyond them is
+    not refused, it goes the full parser's way."""
+    data = ROB.format(attr="TYPE").replace(old, new, 1).encode()
+    assert fast_head(data) is None
+    assert parse_robot(data).rist == (float(new[3:-1]), -11.7, 810.0, 0.0, 0.0, 180.0)
+
+
+def test_an_overflowing_number_is_refused_by_both_paths() -> None:
+    data = ROB.format(attr="TYPE").replace('X="1500.5"', 'X="1e999"', 1).encode()
+    assert fast_head(data) is None
+    with pytest.raises(ProtocolError, match="non-finite"):
+        parse_robot(data)
+
+
+def test_an_ipoc_beyond_its_range_is_refused_by_the_hot_path() -> None:
+    data = ROB.format(attr="TYPE").replace("4711", str(2**63), 1).encode()
+    with pytest.raises(ProtocolError, match="IPOC out of range"):
+        fast_head(data)
 
 
 def test_extra_and_reordered_elements_are_read_by_name() -> None:

@@ -132,7 +132,7 @@ class Rig:
 
     def _link(self, pkt: RobotPacket, t_rx_ns: int) -> tuple[float, ...]:
         """What drivers/rsi.py does with a parsed packet."""
-        reply = self.prep.take(pkt, t_rx_ns)
+        reply = self.prep.take(pkt.ipoc, pkt.delay, t_rx_ns)
         if reply is not None:
             p = self.prep._pending
             assert p is not None and reply == self.builder.build(pkt.ipoc, p.out)
