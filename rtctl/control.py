@@ -40,7 +40,7 @@ from rtctl.path import ToolPath
 from rtctl.pid import PosePid
 from rtctl.robot.model import RobotModel
 from rtctl.rsi_session import RsiSession
-from rtctl.safety import Phase, State, next_state
+from rtctl.safety import Blocker, Phase, Refusal, State, next_state
 from rtctl.tool_pose import ToolPoseSource
 
 log = logging.getLogger(__name__)
@@ -200,16 +200,17 @@ class Controller:
         self.rsi.seal()  # a late reply from before a command is not undone across it
         target = next_state(self.state, name)
         if name == "arm" and self.path is None:
-            raise SafetyError("no path loaded")
+            raise SafetyError("no path loaded", Refusal.NO_PATH.value)
         if name == "resume" and self.retracted:
             raise SafetyError(
                 "refused to resume: the tool was retracted after a spindle fault; "
-                "stop, then arm and start the path again"
+                "stop, then arm and start the path again",
+                Refusal.RETRACTED.value,
             )
         if name in ("start", "resume"):
-            reason = self.start_blocker(resuming=name == "resume")
-            if reason:
-                raise SafetyError(f"refused to {name}: {reason}")
+            blocker = self.start_blocker(resuming=name == "resume")
+            if blocker:
+                raise SafetyError(f"refused to {name}: {blocker}", blocker.code.value)
         if name == "start":
             self._begin_run()
         if name == "hold":
@@ -228,29 +229,30 @@ class Controller:
         self.state = target
         log.info("command %s → %s", name, target.value)
 
-    def start_blocker(self, resuming: bool = False) -> str | None:
+    def start_blocker(self, resuming: bool = False) -> Blocker | None:
         """Why motion may not start now, or None."""
         if self.path is None:
-            return "no path loaded"
+            return Blocker(Refusal.NO_PATH, "no path loaded")
         now = self.clock()
-        reason = self.rsi.blocker(now)
-        if reason:
-            return reason
+        blocker = self.rsi.blocker(now)
+        if blocker:
+            return blocker
         assert self.p0 is not None  # connected: the start pose is known
         if self.cfg.control.feedback:
-            reason = self._tracker_blocker(now)
-            if reason:
-                return reason
+            blocker = self._tracker_blocker(now)
+            if blocker:
+                return blocker
         if not resuming:
             lim = self.cfg.limits
             c = self.cfg.control
             fastest_mm_s = max(self.path.feed_mm_min / 60.0 * c.feed_scale, c.approach_speed_mm_s)
             # Feed-forward alone must fit in the per-cycle step, with room left for feedback.
             if fastest_mm_s * self.dt_s > 0.8 * lim.step_mm:
-                return (
+                return Blocker(
+                    Refusal.PATH_TOO_FAST,
                     f"the path needs {fastest_mm_s * self.dt_s:.3f} mm per cycle at "
                     f"{fastest_mm_s:.1f} mm/s, more than 80 % of the per-cycle limit "
-                    f"limits.step_mm = {lim.step_mm:g}"
+                    f"limits.step_mm = {lim.step_mm:g}",
                 )
             dev = np.abs(self.path.commanded_mm_deg - self.p0)
             dev[:, 3:] = np.abs(np.vectorize(wrap_deg)(dev[:, 3:]))
@@ -258,14 +260,15 @@ class Controller:
                 (dev[:, :3] > lim.envelope_mm).any(axis=1) | (dev[:, 3:] > lim.envelope_deg).any(axis=1)
             )[0]
             if len(bad):
-                return (
+                return Blocker(
+                    Refusal.ENVELOPE,
                     f"path point {int(bad[0])} is outside the correction envelope "
-                    f"(±{lim.envelope_mm:g} mm, ±{lim.envelope_deg:g}°) around the robot's start pose"
+                    f"(±{lim.envelope_mm:g} mm, ±{lim.envelope_deg:g}°) around the robot's start pose",
                 )
         for check in self.preconditions:
             reason = check()
             if reason:
-                return reason
+                return Blocker(Refusal.PRECONDITION, reason)
         return None
 
     def _begin_run(self) -> None:
@@ -336,7 +339,7 @@ class Controller:
         if reason:
             self.raise_alarm("rsi_config", reason)
 
-    def _tracker_blocker(self, now: float) -> str | None:
+    def _tracker_blocker(self, now: float) -> Blocker | None:
         return self.pose_source.blocker(now)
 
     def after_reply(self) -> None:

@@ -121,9 +121,17 @@ class Daemon:
             if cmd in ("arm", "start", "hold", "resume", "stop", "ack"):
                 ctl.command(cmd)
                 return {"ok": True, "state": ctl.state.value}
+        except SafetyError as exc:
+            return {"ok": False, "error": str(exc), "code": exc.code}
         except RtctlError as exc:
             return {"ok": False, "error": str(exc)}
         return {"ok": False, "error": f"unknown command {cmd!r}"}
+
+    def _start_blocker_text(self) -> str | None:
+        ctl = self.controller
+        assert ctl is not None
+        blocker = ctl.start_blocker() if ctl.state is State.ARMED else None
+        return None if blocker is None else blocker.text
 
     async def check_path(self) -> None:
         """Reachability, joint limits and singularities of the loaded path, off the event loop.
@@ -184,7 +192,7 @@ class Daemon:
             "tracker": self._tracker_status(now),
             "alarms": [{"code": a.code, "message": a.message, "acked": a.acked} for a in ctl.alarms[-10:]],
             "recording": str(self.recorder.file) if self.recorder else None,
-            "start_blocker": ctl.start_blocker() if ctl.state is State.ARMED else None,
+            "start_blocker": self._start_blocker_text(),
             "spindle": self._spindle_status(),
             "telemetry": None
             if self.telemetry is None

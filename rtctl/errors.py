@@ -106,7 +106,15 @@ class AdsError(TrackerError):
 
 
 class SafetyError(RtctlError):
-    """A command was refused because a safety precondition does not hold."""
+    """A command was refused because a safety precondition does not hold.
+
+    ``code`` says which (a :class:`rtctl.safety.Refusal` value, the API reply's ``code``): what a
+    client may do about a refusal follows from it, not from the message's words.
+    """
+
+    def __init__(self, message: str, code: str | None = None) -> None:
+        super().__init__(message)
+        self.code = code
 
 
 class ModelError(RtctlError):

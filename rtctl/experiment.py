@@ -40,6 +40,7 @@ from rtctl.examples import PLATE_X_MM, TIP_Z_MM, TOOL_DOWN_ABC_DEG, thesis_cut_p
 from rtctl.experiment_plans import PREDICTIVE, PlatePredictor, calibrate, thesis_plan
 from rtctl.path import ToolPath, save_path
 from rtctl.recording import load_recording
+from rtctl.safety import Refusal
 from rtctl.testing.procs import CellProcess, DaemonProcess, free_port
 
 log = logging.getLogger(__name__)
@@ -178,8 +179,8 @@ def retract_path(end_y_mm: float, feed_scale: float, step_mm: float = 0.1) -> To
     return _pose_path([(x_end, end_y_mm), (x_end, -16.0), (x_start, -16.0)], feed, "retract")
 
 
-# The daemon's refusal names a stalled tracker stream in words only (rtctl.tool_pose.blocker).
-_STALE = "tracker sample is stale"
+# The daemon's refusal code for a stalled tracker stream: a start or resume worth trying again.
+_STALE = Refusal.TRACKER_STALE.value
 
 
 class HeldCut(RtctlError):
@@ -338,7 +339,7 @@ class _Session:
             return
         error = str(r.get("error"))
         st = self.daemon.api("status")
-        if _STALE not in error and st["state"] == "hold" and st["robot_connected"]:
+        if r.get("code") != _STALE and st["state"] == "hold" and st["robot_connected"]:
             raise RtctlError(f"daemon refused resume for {label}: {error}")
         self.cfg.progress(f"    {label}: resume refused ({error})")
 
@@ -361,7 +362,7 @@ class _Session:
             if r.get("ok"):
                 return
             error = str(r.get("error"))
-            stale = _STALE in error
+            stale = r.get("code") == _STALE
             if (not stale and self.daemon.api("status")["robot_connected"]) or time.monotonic() > deadline:
                 raise RtctlError(f"daemon refused start for {label}: {error}")
             self.cfg.progress(f"    {label}: start refused ({error}); trying again")

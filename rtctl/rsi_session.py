@@ -19,6 +19,7 @@ from collections import deque
 import numpy as np
 
 from rtctl.drivers.rsi_protocol import RobotPacket
+from rtctl.safety import Blocker, Refusal
 
 log = logging.getLogger(__name__)
 
@@ -150,13 +151,17 @@ class RsiSession:
         """This packet made the session steady (once a session): time to check its settings."""
         return self.cycles == MIN_SESSION_CYCLES
 
-    def blocker(self, now_s: float) -> str | None:
+    def blocker(self, now_s: float) -> Blocker | None:
         """Why motion may not start on this session now, or None."""
         if self.p0 is None or now_s - self.last_rx_mono_s > SILENCE_S:
-            return "robot not connected (no RSI packets)"
+            return Blocker(Refusal.ROBOT_NOT_CONNECTED, "robot not connected (no RSI packets)")
         if self.cycles < MIN_SESSION_CYCLES:
-            return f"robot's RSI session not steady yet ({self.cycles} of {MIN_SESSION_CYCLES} cycles)"
-        return self.cycle_mismatch()
+            return Blocker(
+                Refusal.RSI_NOT_STEADY,
+                f"robot's RSI session not steady yet ({self.cycles} of {MIN_SESSION_CYCLES} cycles)",
+            )
+        mismatch = self.cycle_mismatch()
+        return Blocker(Refusal.RSI_CYCLE, mismatch) if mismatch else None
 
     def cycle_mismatch(self) -> str | None:
         """The robot's cycle (from its IPOC steps) against ``rsi.cycle_ms``, or None if they agree.

@@ -22,6 +22,7 @@ from rtctl.config import Config
 from rtctl.drivers.tracker import Tracker, TrackerSample
 from rtctl.estimation import PoseEstimator
 from rtctl.geometry import invert, matrix_to_pose, pose_to_matrix, quat_wxyz_to_rot, rot_to_quat_wxyz
+from rtctl.safety import Blocker, Refusal
 
 
 class ToolPoseSource:
@@ -77,22 +78,24 @@ class ToolPoseSource:
         est = self.estimator
         return est is None or (est.settled and self._since_s(est.t_last_s, now) <= self._stale_s)
 
-    def blocker(self, now: float) -> str | None:
+    def blocker(self, now: float) -> Blocker | None:
         """Why the tracker may not steer the robot now, or None."""
         if self.tracker is None:
-            return "no tracker configured (use --dry-run to stream without feedback)"
+            return Blocker(
+                Refusal.NO_TRACKER, "no tracker configured (use --dry-run to stream without feedback)"
+            )
         if not self.tracker.connected:
             # A lost link is known at once; waiting for the last sample to go stale would let
             # the cut run blind for up to limits.tracker_stale_ms.
-            return "tracker link lost (disconnected)"
+            return Blocker(Refusal.TRACKER_LOST, "tracker link lost (disconnected)")
         s = self.tracker.latest()
         if s is None:
-            return "no tracker sample yet"
+            return Blocker(Refusal.TRACKER_NO_SAMPLE, "no tracker sample yet")
         if not s.status.usable:
-            return f"tracker status {s.status!r}"
+            return Blocker(Refusal.TRACKER_STATUS, f"tracker status {s.status!r}")
         age_ms = self.age_ms(s, now)
         if age_ms > self.stale_ms:
-            return f"tracker sample is stale ({age_ms:.1f} ms old)"
+            return Blocker(Refusal.TRACKER_STALE, f"tracker sample is stale ({age_ms:.1f} ms old)")
         return None
 
     def age_ms(self, s: TrackerSample, now: float) -> float:

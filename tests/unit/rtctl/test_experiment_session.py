@@ -20,7 +20,11 @@ from rtctl.examples import thesis_cut_path
 from rtctl.experiment import ExperimentConfig, HeldCut, _cut_segments, _Session
 from rtctl.recording import HEADER
 
-NOT_CONNECTED = {"ok": False, "error": "refused to start: robot not connected (no RSI packets)"}
+NOT_CONNECTED = {
+    "ok": False,
+    "error": "refused to start: robot not connected (no RSI packets)",
+    "code": "robot_not_connected",
+}
 
 
 class ScriptedDaemon:
@@ -58,29 +62,33 @@ def test_a_start_refused_while_the_robot_restarts_rsi_is_tried_again_when_it_is_
 
 def test_a_start_refused_on_a_stale_tracker_sample_is_tried_again(tmp_path: Path) -> None:
     # A stalled tracker stream, with the robot connected all along: the operator presses again.
-    stale = {"ok": False, "error": "refused to start: tracker sample is stale (33.0 ms old)"}
+    stale = {
+        "ok": False,
+        "error": "refused to start: tracker sample is stale (33.0 ms old)",
+        "code": "tracker_stale",
+    }
     d = ScriptedDaemon([stale, stale, {"ok": True}], connected=[True])
     _session(d, tmp_path, [])._start("planing")
     assert d.calls.count("start") == 3
 
 
 @pytest.mark.parametrize(
-    ("error", "state_after"),
+    ("error", "code", "state_after"),
     [
         # The stream stalled again (seen in CI: 127 ms old): still held, the next poll resumes.
-        ("refused to resume: tracker sample is stale (126.7 ms old)", "hold"),
+        ("refused to resume: tracker sample is stale (126.7 ms old)", "tracker_stale", "hold"),
         # The robot restarted RSI between the poll and the resume (seen in CI): the next poll
         # sees the fault and redoes the pass.
-        ("'resume' is not allowed in state fault (only in: hold)", "fault"),
+        ("'resume' is not allowed in state fault (only in: hold)", "state", "fault"),
         # The robot's RSI timed out and is not back yet (seen in the demo): still held.
-        ("refused to resume: robot not connected (no RSI packets)", "hold-robot-down"),
+        ("refused to resume: robot not connected (no RSI packets)", "robot_not_connected", "hold-robot-down"),
     ],
 )
 def test_a_resume_refusal_the_next_status_explains_is_left_to_it(
-    tmp_path: Path, error: str, state_after: str
+    tmp_path: Path, error: str, code: str, state_after: str
 ) -> None:
     robot_down = state_after == "hold-robot-down"
-    d = ScriptedDaemon([{"ok": False, "error": error}], connected=[not robot_down])
+    d = ScriptedDaemon([{"ok": False, "error": error, "code": code}], connected=[not robot_down])
     d.state = "hold" if robot_down else state_after
     said: list[str] = []
     _session(d, tmp_path, said)._resume("retract")
@@ -89,14 +97,27 @@ def test_a_resume_refusal_the_next_status_explains_is_left_to_it(
 
 def test_a_resume_refused_while_still_held_for_another_reason_is_final(tmp_path: Path) -> None:
     error = "refused to resume: the tool was retracted after a spindle fault"
-    d = ScriptedDaemon([{"ok": False, "error": error}], connected=[True])
+    d = ScriptedDaemon([{"ok": False, "error": error, "code": "retracted"}], connected=[True])
     d.state = "hold"
     with pytest.raises(RtctlError, match="daemon refused resume for retract: refused to resume: the tool"):
         _session(d, tmp_path, [])._resume("retract")
 
 
+def test_the_refusals_code_decides_not_its_words(tmp_path: Path) -> None:
+    # A precondition whose message happens to speak of a stale sample is not the tracker's stall.
+    refused = {
+        "ok": False,
+        "error": "refused to start: recorder: tracker sample is stale",
+        "code": "precondition",
+    }
+    d = ScriptedDaemon([refused, {"ok": True}], connected=[True])
+    with pytest.raises(RtctlError, match="refused start for cut"):
+        _session(d, tmp_path, [])._start("cut")
+    assert d.calls.count("start") == 1
+
+
 def test_a_refusal_with_the_robot_connected_is_final_and_named(tmp_path: Path) -> None:
-    refused = {"ok": False, "error": "refused to start: spindle not at speed"}
+    refused = {"ok": False, "error": "refused to start: spindle not at speed", "code": "precondition"}
     d = ScriptedDaemon([refused, {"ok": True}], connected=[True])
     with pytest.raises(RtctlError, match="refused start for cut: refused to start: spindle not at speed"):
         _session(d, tmp_path, [])._start("cut")

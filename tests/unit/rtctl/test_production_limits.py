@@ -23,7 +23,7 @@ from rtctl.examples import thesis_cut_path
 from rtctl.interlocks import InterlockConfig
 from rtctl.recording import RECORD_FIELDS
 from rtctl.rsi_session import MIN_SESSION_CYCLES
-from rtctl.safety import Phase, State
+from rtctl.safety import Phase, Refusal, State
 from rtctl.testing.memory import MemoryTracker
 
 CYCLE_S = 0.004
@@ -256,8 +256,9 @@ def test_motion_starts_only_after_25_cycles_of_one_session_with_packets_fresh() 
     cell.ctl.command("arm")
     for _ in range(MIN_SESSION_CYCLES - 1):
         cell.step()
-    with pytest.raises(SafetyError, match=r"RSI session not steady yet \(24 of 25 cycles\)"):
+    with pytest.raises(SafetyError, match=r"RSI session not steady yet \(24 of 25 cycles\)") as refused:
         cell.ctl.command("start")
+    assert refused.value.code == Refusal.RSI_NOT_STEADY.value
     cell.step()
     assert cell.ctl.start_blocker() is None
     # No packet for 199 ms: still connected; 201 ms: not (the tracker stays fresh meanwhile).
@@ -266,11 +267,12 @@ def test_motion_starts_only_after_25_cycles_of_one_session_with_packets_fresh() 
     assert cell.ctl.start_blocker() is None
     cell.clock.t_s += 0.002
     cell.tracker.put(cell.commanded)
-    assert cell.ctl.start_blocker() == "robot not connected (no RSI packets)"
+    gone = cell.ctl.start_blocker()
+    assert gone is not None and gone.code is Refusal.ROBOT_NOT_CONNECTED
     # A new session (the IPOC jumped: RSI_ON again) starts the count from zero.
     cell.ipoc += 10_000
     cell.step()
-    assert "1 of 25" in (cell.ctl.start_blocker() or "")
+    assert "1 of 25" in str(cell.ctl.start_blocker())
 
 
 # ------------------------------------------------------------------ per-cycle and total limits

@@ -7,6 +7,7 @@ import pytest
 
 from rtctl.drivers.rsi_protocol import RobotPacket
 from rtctl.rsi_session import MIN_SESSION_CYCLES, RSI_RESTART_GAP_MS, SILENCE_S, RsiSession
+from rtctl.safety import Blocker, Refusal
 
 START = (1470.0, -25.0, 830.0, 0.0, 0.0, 180.0)
 STEP = np.array([0.01, 0.0, 0.0, 0.0, 0.0, 0.0])
@@ -24,7 +25,7 @@ def feed(s: RsiSession, ipocs: list[int], send: bool = True) -> list[bool]:
 
 def test_the_first_packet_opens_a_session_at_the_robots_pose_with_no_correction() -> None:
     s = RsiSession(4)
-    assert s.blocker(0.0) == "robot not connected (no RSI packets)"
+    assert s.blocker(0.0) == Blocker(Refusal.ROBOT_NOT_CONNECTED, "robot not connected (no RSI packets)")
     assert feed(s, [1000, 1004, 1008]) == [True, False, False]
     assert s.p0 is not None and tuple(s.p0) == START
     assert np.allclose(s.total, 3 * STEP) and s.restarts == 0
@@ -35,10 +36,13 @@ def test_motion_waits_for_a_steady_session() -> None:
     ipocs = [1000 + 4 * k for k in range(MIN_SESSION_CYCLES)]
     feed(s, ipocs[:-1])
     now = ipocs[-2] / 1000.0
-    assert s.blocker(now) == f"robot's RSI session not steady yet ({MIN_SESSION_CYCLES - 1} of 25 cycles)"
+    assert s.blocker(now) == Blocker(
+        Refusal.RSI_NOT_STEADY, f"robot's RSI session not steady yet ({MIN_SESSION_CYCLES - 1} of 25 cycles)"
+    )
     feed(s, ipocs[-1:])
     assert s.just_steady and s.blocker(ipocs[-1] / 1000.0) is None
-    assert s.blocker(ipocs[-1] / 1000.0 + SILENCE_S + 0.001) == "robot not connected (no RSI packets)"
+    gone = s.blocker(ipocs[-1] / 1000.0 + SILENCE_S + 0.001)
+    assert gone is not None and gone.code is Refusal.ROBOT_NOT_CONNECTED
 
 
 @pytest.mark.parametrize(
@@ -92,9 +96,10 @@ def test_joint_increments_the_robot_got_too_late_come_back_out_of_both_totals() 
 def test_a_robot_on_another_cycle_is_named_once_steady() -> None:
     s = RsiSession(4)
     feed(s, [1000 + 12 * k for k in range(MIN_SESSION_CYCLES)])
-    reason = s.blocker(s.last_rx_mono_s)
-    assert reason is not None and "advances by 12 ms a packet but rsi.cycle_ms = 4" in reason
-    assert "0.333x its speed" in reason
+    blocker = s.blocker(s.last_rx_mono_s)
+    assert blocker is not None and blocker.code is Refusal.RSI_CYCLE
+    assert "advances by 12 ms a packet but rsi.cycle_ms = 4" in blocker.text
+    assert "0.333x its speed" in blocker.text
     # A lost packet only lengthens one step: the smallest step is the cycle.
     ok = RsiSession(4)
     feed(ok, [1000, 1008, *(1012 + 4 * k for k in range(MIN_SESSION_CYCLES))])

@@ -10,6 +10,7 @@ import pytest
 from rtctl.config import Config
 from rtctl.drivers.tracker import TrackerStatus
 from rtctl.geometry import invert, matrix_to_pose, pose_to_matrix
+from rtctl.safety import Blocker, Refusal
 from rtctl.testing.memory import MemoryTracker
 from rtctl.tool_pose import ToolPoseSource
 
@@ -51,17 +52,19 @@ def test_an_unusable_sample_is_no_pose_and_says_why(status: TrackerStatus, says:
     src, tracker = source(estimator=False)
     tracker.put(PROBE, status, t_s=10.0)
     assert src.tool_pose(src.latest(), 10.0) is None
-    assert (src.blocker(10.0) or "").startswith(says)
+    blocker = src.blocker(10.0)
+    assert blocker is not None and blocker.code is Refusal.TRACKER_STATUS and blocker.text.startswith(says)
 
 
 def test_a_sample_past_the_staleness_limit_blocks_and_a_lost_link_blocks_at_once() -> None:
     src, tracker = source(estimator=False)
-    assert src.blocker(0.0) == "no tracker sample yet"
+    assert src.blocker(0.0) == Blocker(Refusal.TRACKER_NO_SAMPLE, "no tracker sample yet")
     tracker.put(PROBE, t_s=10.0)
     assert src.blocker(10.019) is None
-    assert "stale (21.0 ms old)" in (src.blocker(10.021) or "")
+    stale = src.blocker(10.021)
+    assert stale is not None and stale.code is Refusal.TRACKER_STALE and "stale (21.0 ms old)" in stale.text
     tracker.connected = False
-    assert src.blocker(10.0) == "tracker link lost (disconnected)"
+    assert src.blocker(10.0) == Blocker(Refusal.TRACKER_LOST, "tracker link lost (disconnected)")
 
 
 def test_samples_reach_the_estimator_only_after_the_reply_and_never_unusable_ones() -> None:

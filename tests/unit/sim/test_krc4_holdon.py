@@ -138,7 +138,7 @@ def test_a_robot_cycle_other_than_rsi_cycle_ms_is_an_alarm_and_blocks_the_start(
     assert "advances by 12 ms" in pair.ctl.alarms[-1].message
     pair.ctl.load_path(thesis_cut_path())
     pair.ctl.command("arm")
-    assert "rsi.cycle_ms = 4" in (pair.ctl.start_blocker() or "")
+    assert "rsi.cycle_ms = 4" in str(pair.ctl.start_blocker())
     # The same robot at 4 ms: no alarm, nothing blocked.
     ok = Pair("relative", 0)
     for _ in range(MIN_SESSION_CYCLES):

@@ -50,3 +50,15 @@ async def test_example_status_has_exactly_the_keys_of_the_daemons_status() -> No
     real = await daemon.handle({"cmd": "status"})
     assert real["ok"] is True
     assert key_tree(EXAMPLE_STATUS) == key_tree(real)
+
+
+async def test_a_refused_command_names_its_code_in_the_reply() -> None:
+    """What the API promises a client (rtctl/api.py): a refusal says why in a word."""
+    cfg = replace(Config(), robot=replace(Config().robot, model="none"))
+    daemon = Daemon(cfg)
+    daemon.controller = Controller(cfg, OneSampleTracker())
+    assert await daemon.handle({"cmd": "arm"}) == {"ok": False, "error": "no path loaded", "code": "no_path"}
+    resume = await daemon.handle({"cmd": "resume"})
+    assert (
+        resume["ok"] is False and resume["code"] == "state" and "not allowed in state idle" in resume["error"]
+    )
