@@ -14,8 +14,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rtctl.config import ControlConfig, LimitsConfig
-from rtctl.pid import AxisPid
+from rtctl.runtime.config import ControlConfig, LimitsConfig
+from rtctl.runtime.pid import AxisPid
 
 DT_S = 0.004
 TOL_MM = 0.01

@@ -44,7 +44,7 @@ SafeReply = Callable[[], tuple[float, ...]]
 
 
 class PreparedReplies(Protocol):
-    """Replies made before their packet arrives (the runtime's rtctl/prepared.py)."""
+    """Replies made before their packet arrives (the runtime's rtctl/runtime/prepared.py)."""
 
     def take(self, ipoc: int, delay: int | None, t_rx_ns: int) -> bytes | None:
         """The reply for the packet with this IPOC and Delay, if one was prepared and still fits

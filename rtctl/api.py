@@ -2,7 +2,7 @@
 
 Requests ``{"cmd": "start"}``; replies ``{"ok": true, ...}`` or ``{"ok": false, "error": "..."}``.
 A command refused for safety (arm, start, resume, ...) also says why in a word,
-``"code"`` (rtctl.safety.Refusal: ``"tracker_stale"``, ``"robot_not_connected"``, ...): a client
+``"code"`` (rtctl.runtime.safety.Refusal: ``"tracker_stale"``, ``"robot_not_connected"``, ...): a client
 decides what to do about a refusal from that, not from the message's words.
 Commands: status, load (``{"path": FILE}``), arm, start, hold, resume, stop, ack.  The socket is
 created with mode 0660: only its owner and group may command the robot (the systemd unit runs

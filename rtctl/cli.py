@@ -18,8 +18,8 @@ Runner = Callable[[argparse.Namespace], int]
 
 
 def _run(args: argparse.Namespace) -> int:
-    from rtctl.config import load_config
-    from rtctl.daemon import Daemon
+    from rtctl.runtime.config import load_config
+    from rtctl.runtime.daemon import Daemon
 
     cfg = load_config(args.config)
     if args.dry_run:
@@ -42,7 +42,7 @@ def _run(args: argparse.Namespace) -> int:
         max_seconds=args.max_seconds,
         exit_when_done=args.exit_when_done,
     )
-    from rtctl.logsetup import queued_logging
+    from rtctl.runtime.logsetup import queued_logging
 
     with queued_logging():  # the cycle never waits on a log write
         return asyncio.run(daemon.run())
@@ -102,7 +102,7 @@ def _bench(args: argparse.Namespace) -> int:
 # by every `rtctl run` and `rtctl sim` start (a service restart, every emulator) when eager.
 # Each: (module, its entry point, help); the planner registers its own subcommands instead.
 ELSEWHERE: dict[str, tuple[str, str | None, str]] = {
-    "demo": ("rtctl.demo", "run_demo", "run the example cut on the simulated cell"),
+    "demo": ("rtctl.demo.run", "run_demo", "run the example cut on the simulated cell"),
     "plan": ("rtctl.compensation.cli", None, "offline compensation planner (thesis ch. 3-4)"),
     "calibrate": ("rtctl.calibration_cli", "run", "fit the tracker and probe frames from measured pairs"),
     "tui": ("rtctl.tui.app", "run", "operator console"),

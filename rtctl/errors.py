@@ -108,7 +108,7 @@ class AdsError(TrackerError):
 class SafetyError(RtctlError):
     """A command was refused because a safety precondition does not hold.
 
-    ``code`` says which (a :class:`rtctl.safety.Refusal` value, the API reply's ``code``): what a
+    ``code`` says which (a :class:`rtctl.runtime.safety.Refusal` value, the API reply's ``code``): what a
     client may do about a refusal follows from it, not from the message's words.
     """
 

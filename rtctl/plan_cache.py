@@ -1,4 +1,4 @@
-"""Where the demo keeps what it computed once: the planner's plans (rtctl.experiment) and the
+"""Where the demo keeps what it computed once: the planner's plans (rtctl.demo.experiment) and the
 twin's wall grids (rtctl.sim.twin_grid), keyed by their inputs and the source that made them."""
 
 from __future__ import annotations

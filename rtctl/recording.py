@@ -19,7 +19,7 @@ Columns (frames and units in the names' convention of docs/control.md):
 - ``tracker_status``, ``tracker_age_us``, ``tracker_seq``: the tracker sample the cycle used (-1:
   none); ``est_rejected``: the estimator's rejected-sample count (-1: no estimator);
 - ``reply``: how the reply was made (text): ``prepared`` before the packet arrived, or computed on
-  its arrival and why (rtctl/prepared.py: ``first``, ``early``, ``ipoc``, ``delay``, ``changed``,
+  its arrival and why (rtctl/runtime/prepared.py: ``first``, ``early``, ``ipoc``, ``delay``, ``changed``,
   ``stale``, ``joint``, ``retract``; ``off``: preparation switched off).  Recordings made before this
   column existed read without it (the columns are read by name).
 

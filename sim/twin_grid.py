@@ -119,7 +119,7 @@ def ensure_twin_grid(thickness_mm: float, material: str = "6061-T6", cache_dir: 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m rtctl.sim.twin_grid THICKNESS_MM MATERIAL CACHE_DIR``: build and cache one wall
-    unless cached, print its file.  rtctl.experiment runs it beside the planner: a plain process
+    unless cached, print its file.  rtctl.demo.experiment runs it beside the planner: a plain process
     (a spawn pool's resource tracker outlives its parent, and a run must leave nothing behind)."""
     import argparse
 

@@ -4,7 +4,7 @@
   Copy to the controller next to the RSI context (C:\KRC\ROBOTER\Config\User\Common\SensorInterface\)
   and name it in the ETHERNET object's ConfigFile parameter.  See docs/rsi/README.md.
 
-  Must match the daemon's config (rtctl/config.py, [rsi]):
+  Must match the daemon's config (rtctl/runtime/config.py, [rsi]):
     IP_NUMBER  = the sensor PC's address on the robot network  = rsi.listen_host
     PORT       = rsi.listen_port                                (default 49152)
     SENTYPE    = rsi.sentype                                    (default ImFree)

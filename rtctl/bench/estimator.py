@@ -18,8 +18,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from rtctl.estimation import EstimatorConfig, PoseEstimator
 from rtctl.robot import THESIS_HOME_Q_DEG, THESIS_TOOL_POSE, RobotModel
+from rtctl.runtime.estimation import EstimatorConfig, PoseEstimator
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

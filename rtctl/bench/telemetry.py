@@ -13,7 +13,7 @@ import asyncio
 import statistics
 import time
 
-from rtctl.telemetry import MqttConfig, Telemetry
+from rtctl.runtime.telemetry import MqttConfig, Telemetry
 from rtctl.testing.mosquitto import Mosquitto, free_port
 
 

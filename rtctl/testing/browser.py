@@ -2,7 +2,7 @@
 
 The browser runs with every network route closed (a dead proxy, no name resolves), so anything
 the page fetched from outside would be missing; each embedded figure is found in the screenshot
-by the frame rtctl/report.py draws around it, and must hold a drawn plot.
+by the frame rtctl/demo/report.py draws around it, and must hold a drawn plot.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from matplotlib import image as mpimg
 from scipy import ndimage
 
 CHROMIUM = shutil.which("chromium")
-FRAME_RGB = (0, 90, 160)  # rtctl/report.py: the border drawn around every figure
+FRAME_RGB = (0, 90, 160)  # rtctl/demo/report.py: the border drawn around every figure
 WINDOW = (1400, 3000)  # taller than the report: the screenshot holds the whole page
 
 

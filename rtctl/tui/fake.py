@@ -1,7 +1,7 @@
 """Test support: an in-process stand-in for the daemon, and helpers to read the screen.
 
 It answers from a fixed status dict and runs commands through the daemon's own state machine
-(rtctl.safety.next_state), so refusals carry the daemon's real wording.  ``down = True``
+(rtctl.runtime.safety.next_state), so refusals carry the daemon's real wording.  ``down = True``
 makes every call fail as a dead daemon would.
 """
 
@@ -19,7 +19,7 @@ from textual.pilot import Pilot
 from textual.widgets import Static
 
 from rtctl.errors import SafetyError
-from rtctl.safety import State, next_state
+from rtctl.runtime.safety import State, next_state
 from rtctl.tui.source import Unreachable
 
 # A mid-cut status with every field of Daemon.status() (figures are illustrative; spindle and

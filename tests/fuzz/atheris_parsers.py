@@ -28,8 +28,6 @@ import atheris
 with atheris.instrument_imports(include=["rtctl"]):
     from rtctl.calibration import read_pairs_csv
     from rtctl.compensation.measure import parse_point_cloud
-    from rtctl.config import Config, load_config
-    from rtctl.control import Controller
     from rtctl.drivers.at960 import parse_sample_line
     from rtctl.drivers.rsi import RsiLink, builder_for
     from rtctl.drivers.rsi_protocol import extract_ipoc, parse_robot
@@ -43,6 +41,8 @@ with atheris.instrument_imports(include=["rtctl"]):
     )
     from rtctl.path import parse_path
     from rtctl.recording import load_recording
+    from rtctl.runtime.config import Config, load_config
+    from rtctl.runtime.control import Controller
 
 STRICT = "--strict" in sys.argv
 if STRICT:
@@ -160,7 +160,7 @@ def _seeds() -> str:
     """A corpus of one valid input per target, so the mutations start from real messages."""
     from rtctl.examples import thesis_cut_path
     from rtctl.path import format_path
-    from rtctl.recorder import HEADER
+    from rtctl.runtime.recorder import HEADER
 
     rob = (
         b'<Rob TYPE="KUKA"><RIst X="1470.0" Y="-25.0" Z="830.0" A="0.0" B="0.0" C="180.0" />'

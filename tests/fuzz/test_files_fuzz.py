@@ -22,12 +22,12 @@ from hypothesis import strategies as st
 
 from rtctl.calibration import POINT_COLUMNS, read_pairs_csv
 from rtctl.compensation.measure import load_point_cloud, parse_point_cloud
-from rtctl.config import Config, load_config
 from rtctl.errors import CalibrationError, ConfigError, InputError, PathFileError, PointCloudError
 from rtctl.examples import thesis_cut_path
 from rtctl.path import format_path, load_path, parse_path
-from rtctl.recorder import HEADER
 from rtctl.recording import load_recording
+from rtctl.runtime.config import Config, load_config
+from rtctl.runtime.recorder import HEADER
 
 from .strategies import mutated, token_mutated
 

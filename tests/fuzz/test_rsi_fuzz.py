@@ -18,8 +18,6 @@ import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
 
-from rtctl.config import Config
-from rtctl.control import Controller
 from rtctl.drivers.rsi import RsiLink, builder_for
 from rtctl.drivers.rsi_protocol import (
     CART,
@@ -34,9 +32,11 @@ from rtctl.drivers.rsi_protocol import (
 )
 from rtctl.errors import ProtocolError
 from rtctl.examples import thesis_cut_path
-from rtctl.prepared import ReplyPreparer
-from rtctl.rsi_session import MIN_SESSION_CYCLES
-from rtctl.safety import State
+from rtctl.runtime.config import Config
+from rtctl.runtime.control import Controller
+from rtctl.runtime.prepared import ReplyPreparer
+from rtctl.runtime.rsi_session import MIN_SESSION_CYCLES
+from rtctl.runtime.safety import State
 
 from .strategies import WEIRD_NUMBERS, finite, mutated
 
@@ -237,7 +237,7 @@ class Timer:
 
 def running_link() -> tuple[RsiLink, Controller, FakeTransport, list[int], Timer]:
     """A link whose controller is RUNNING the thesis path open-loop, robot at START, with each
-    reply prepared before its packet as the daemon does (rtctl/prepared.py)."""
+    reply prepared before its packet as the daemon does (rtctl/runtime/prepared.py)."""
     cfg = Config()
     cfg = replace(
         cfg,

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from rtctl.experiment import QUICK_STRATEGIES
+from rtctl.demo.experiment import QUICK_STRATEGIES
 from rtctl.testing.browser import chromium, drawn, figure_frames, screenshot
 
 pytestmark = [pytest.mark.hil, pytest.mark.timeout(900)]

@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from rtctl.config import LimitsConfig
 from rtctl.recording import load_recording
-from rtctl.rsi_session import RSI_RESTART_GAP_MS
+from rtctl.runtime.config import LimitsConfig
+from rtctl.runtime.rsi_session import RSI_RESTART_GAP_MS
 from rtctl.testing.mosquitto import Mosquitto
 from rtctl.testing.procs import DaemonProcess, free_port
 

@@ -1,6 +1,6 @@
 """HIL: the thesis's experiment on the digital twin (cell with a part + daemon, as processes).
 
-One run of rtctl.experiment for 6 and 3 mm (module fixture), as ``rtctl demo --all`` runs it: the
+One run of rtctl.demo.experiment for 6 and 3 mm (module fixture), as ``rtctl demo --all`` runs it: the
 6 mm plate first, whose uncompensated cut calibrates the cell for the predictive plans of the 3 mm
 one, the thinnest and farthest from it; then the issue's claims are checked on its figures.  The
 4 mm plate is the README's demo (tests/hil/test_demo_script.py).  The 5 mm plate, between 6 and
@@ -25,7 +25,7 @@ from pathlib import Path
 import pytest
 
 from rtctl.compensation.cell import load_cell
-from rtctl.experiment import ExperimentConfig, ThicknessResult, run_thickness, table
+from rtctl.demo.experiment import ExperimentConfig, ThicknessResult, run_thickness, table
 from rtctl.plan_cache import default_cache_dir
 
 pytestmark = [pytest.mark.hil, pytest.mark.timeout(1200)]

@@ -1,8 +1,11 @@
-"""Every module of the package is placed in the architecture the import contracts check
-(pyproject.toml, [tool.importlinter]; run by scripts/typecheck.sh in .ci/run).
+"""Every top-level module of the package has its place in the architecture the import contracts
+check (pyproject.toml, [tool.importlinter]; run by scripts/typecheck.sh in .ci/run).
 
-The contracts name modules (the layout is flat), so a new module that is in neither list would
-escape them: this test says where to put it.
+The layout shows it: rtctl/runtime/ is the daemon and what it needs every cycle; rtctl/demo/,
+sim/ (rtctl.sim), rtctl/compensation/ and the operator tools stand beside it.  What stays at the
+top of rtctl/ is either shared (formats and types the runtime imports, so under its contract) or
+an offline tool the runtime may not import.  A new top-level module in neither list would escape
+the contracts: this test says where to put it.
 """
 
 from __future__ import annotations
@@ -11,16 +14,6 @@ import tomllib
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-# Neither the runtime nor kept apart from it: the command line (it imports each command lazily),
-# the frame calibration tools, the example path, the plan cache and the recording summary.
-OFFLINE = {
-    "rtctl.cli",
-    "rtctl.calibration",
-    "rtctl.calibration_cli",
-    "rtctl.examples",
-    "rtctl.plan_cache",
-    "rtctl.summary",
-}
 
 
 def package_modules() -> set[str]:
@@ -32,16 +25,27 @@ def package_modules() -> set[str]:
     return mods
 
 
-def test_every_module_is_runtime_apart_or_offline_and_only_one() -> None:
-    pyproject = tomllib.loads((REPO / "pyproject.toml").read_text())
-    runtime_contract = pyproject["tool"]["importlinter"]["contracts"][0]
+def contracts() -> list[dict[str, list[str]]]:
+    return tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["importlinter"]["contracts"]
+
+
+def test_every_top_level_module_is_under_the_runtime_contract_or_forbidden_to_it_and_only_one() -> None:
+    runtime_contract = contracts()[0]
     runtime = set(runtime_contract["source_modules"])
     apart = {m for m in runtime_contract["forbidden_modules"] if m.startswith("rtctl.")}
     mods = package_modules()
-    unplaced = mods - runtime - apart - OFFLINE
+    unplaced = mods - runtime - apart
     assert not unplaced, (
-        f"{sorted(unplaced)}: add to the runtime contract's source_modules (the daemon needs it), "
-        "its forbidden_modules (twin, planner, tools), or OFFLINE here"
+        f"{sorted(unplaced)}: add to the runtime contract's source_modules (the daemon needs it) "
+        "or to its forbidden_modules (the twin, the demo, the planner, the tools)"
     )
-    assert not (runtime & apart) and not (runtime & OFFLINE) and not (apart & OFFLINE)
-    assert (runtime | apart | OFFLINE) - mods == set(), "a contract names a module that does not exist"
+    assert not (runtime & apart)
+    assert (runtime | apart) - mods == set(), "a contract names a module that does not exist"
+
+
+def test_the_runtime_is_one_package_and_the_drivers_and_twin_are_kept_from_all_of_it() -> None:
+    runtime_contract, drivers_contract, sim_contract = contracts()
+    assert "rtctl.runtime" in runtime_contract["source_modules"]
+    assert (REPO / "rtctl" / "runtime" / "daemon.py").is_file()
+    assert "rtctl.runtime" in drivers_contract["forbidden_modules"]
+    assert "rtctl.runtime" in sim_contract["forbidden_modules"]

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from rtctl.config import RSI_DEFAULT_PORT, RsiConfig
 from rtctl.drivers.rsi_protocol import CART, JOINT, ReplyBuilder, parse_fast
+from rtctl.runtime.config import RSI_DEFAULT_PORT, RsiConfig
 from rtctl.sim.krc4 import Krc4Config, Krc4Emulator
 from rtctl.sim.world import World
 

@@ -12,7 +12,7 @@ from rtctl.drivers.at960 import AT960Config
 from rtctl.drivers.link import Backoff, OutageLog
 from rtctl.drivers.modbus_spindle import SpindleConfig
 from rtctl.errors import ConfigError
-from rtctl.telemetry import MqttConfig
+from rtctl.runtime.telemetry import MqttConfig
 
 
 def test_the_backoff_doubles_to_its_cap_and_a_new_outage_starts_again() -> None:

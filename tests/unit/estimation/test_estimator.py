@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from rtctl.errors import ConfigError
-from rtctl.estimation import EstimatorConfig, EstimatorNotReady, PoseEstimator
 from rtctl.geometry import pose_to_matrix, quat_wxyz_to_rot, rot_to_quat_wxyz
+from rtctl.runtime.estimation import EstimatorConfig, EstimatorNotReady, PoseEstimator
 
 DOWN_Q = (0.0, 1.0, 0.0, 0.0)  # tool pointing down: 180° about X (KUKA A 0/180, B 0, C 180)
 SIGMA_MM = EstimatorConfig().sigma_pos_mm

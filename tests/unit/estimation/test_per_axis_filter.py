@@ -11,8 +11,8 @@ import math
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from rtctl.estimation import PoseEstimator
 from rtctl.geometry import quat_conj, quat_log, quat_mul, rot_to_quat_wxyz
+from rtctl.runtime.estimation import PoseEstimator
 
 
 def _rot_z(deg: float) -> np.ndarray:

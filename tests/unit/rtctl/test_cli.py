@@ -24,7 +24,7 @@ def test_the_daemon_and_the_emulators_start_without_the_planner_or_the_tui() -> 
     # Every `rtctl run` (a service restart) and every emulator process paid ~2 s for these.
     for argv in (["run", "--dry-run"], ["sim", "cell"], ["-v", "status"]):
         loaded = modules_loaded_by(*argv)
-        heavy = {"rtctl.compensation.planner", "rtctl.tui.app", "rtctl.demo", "skfem", "textual"}
+        heavy = {"rtctl.compensation.planner", "rtctl.tui.app", "rtctl.demo.run", "skfem", "textual"}
         assert not heavy & loaded, (argv, heavy & loaded)
 
 

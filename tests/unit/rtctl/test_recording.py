@@ -12,8 +12,8 @@ import pytest
 from rtctl.bench.cycle import _recording_window
 from rtctl.bench.soak import scan_recording
 from rtctl.errors import InputError
-from rtctl.recorder import Recorder
 from rtctl.recording import FORMAT_LINE, RECORD_FIELDS, load_recording
+from rtctl.runtime.recorder import Recorder
 
 
 def row(i: int) -> tuple[object, ...]:

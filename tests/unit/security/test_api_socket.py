@@ -28,8 +28,8 @@ from typing import Any
 import pytest
 
 from rtctl.api import ApiServer, call
-from rtctl.config import ApiConfig, load_config
 from rtctl.errors import ConfigError
+from rtctl.runtime.config import ApiConfig, load_config
 
 pytestmark = pytest.mark.skipif(os.geteuid() != 0, reason="needs root to run clients as other users")
 

@@ -1,6 +1,6 @@
 """MQTT commands: off by default, never able to start motion, refused without auth at load time.
 
-tests/unit/rtctl/test_telemetry.py already proves, against a real broker, that the command topic
+tests/unit/runtime/test_telemetry.py already proves, against a real broker, that the command topic
 is ignored when off, and that forged, replayed, stale, foreign-cell and motion commands are
 rejected.  What is added here is the daemon's side: its default config, and that a config *file*
 asking for commands without credentials never gets as far as a running daemon.
@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from rtctl.config import Config, load_config
 from rtctl.errors import ConfigError
-from rtctl.mqtt_auth import ALLOWED_COMMANDS
-from rtctl.safety import _ALLOWED
+from rtctl.runtime.config import Config, load_config
+from rtctl.runtime.mqtt_auth import ALLOWED_COMMANDS
+from rtctl.runtime.safety import _ALLOWED
 
 
 def test_the_daemon_starts_with_telemetry_and_commands_off() -> None:

@@ -69,7 +69,7 @@ def test_equilibrium_holds_in_the_cut() -> None:
 
 
 def test_equilibrium_holds_while_a_held_tool_backs_off_the_wall() -> None:
-    # A held cut is backed off in -Y from where it stopped (rtctl.experiment): the depth falls by
+    # A held cut is backed off in -Y from where it stopped (rtctl.demo.experiment): the depth falls by
     # 48 µm a cycle, far from the warm start; one Newton step left ~30 µm there.
     p = part(3.0)
     straight_pass(p, -11.7, tip_z_mm=810.0, feed_mm_min=82.0 * 12, x_mm=(1480.0, 1525.0))

@@ -13,12 +13,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from rtctl.config import Config
-from rtctl.control import Controller
 from rtctl.drivers.rsi_protocol import RobotPacket
 from rtctl.examples import thesis_cut_path
-from rtctl.rsi_session import MIN_SESSION_CYCLES
-from rtctl.safety import Phase, State
+from rtctl.runtime.config import Config
+from rtctl.runtime.control import Controller
+from rtctl.runtime.rsi_session import MIN_SESSION_CYCLES
+from rtctl.runtime.safety import Phase, State
 from rtctl.sim.krc4 import Krc4Config, Krc4Emulator
 from rtctl.sim.world import World
 

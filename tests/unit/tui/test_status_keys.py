@@ -5,12 +5,12 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
-from rtctl.config import Config
-from rtctl.control import Controller
-from rtctl.daemon import Daemon
 from rtctl.drivers.rsi import RsiLink, builder_for
 from rtctl.drivers.rsi_protocol import RobotPacket
 from rtctl.drivers.tracker import Tracker, TrackerSample, TrackerStatus
+from rtctl.runtime.config import Config
+from rtctl.runtime.control import Controller
+from rtctl.runtime.daemon import Daemon
 from rtctl.tui.fake import EXAMPLE_STATUS
 
 

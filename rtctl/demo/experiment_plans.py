@@ -1,0 +1,178 @@
+"""The planner's side of the experiment (rtctl.demo.experiment): the thesis recipe's plan, the cell's
+compliance fitted from one measured cut, the predictive plans, and a prediction for every cut.
+
+The planner learns the cell only as a user could: from the scans the cell writes and the paths that
+were run.  Its FE grids are its own (cached here, keyed by the planner's inputs and source); the
+twin builds its part model on its own (sim/), and nothing here reads it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rtctl.compensation.cell import CellCompliance, save_cell
+from rtctl.compensation.cellfit import CellFit, cut_geometry, fit_cell, planed_face, programmed_depth_mm
+from rtctl.compensation.compliance import ComplianceGrid
+from rtctl.compensation.fem import MeshSpec, PlateGeometry, SolveTimes
+from rtctl.compensation.pathout import compensated_path
+from rtctl.compensation.planner import PlanInputs, PlanResult, plan_model
+from rtctl.compensation.predict import FaceStats, SurfaceModel
+from rtctl.compensation.predictive import Kind, PredictivePlan, build_plate, plan
+from rtctl.examples import PLATE_X_MM
+from rtctl.path import ToolPath
+from rtctl.plan_cache import plan_file
+
+FloatArray = np.ndarray
+PREDICTIVE = {"predictive": "static", "predictive spatial + angle": "spatial + angle"}
+
+
+@dataclass(frozen=True)
+class ModelPlan:
+    """What the thesis-recipe cuts need from the planner's model-based plan."""
+
+    eps_rigid: float
+    eps_compliant: float
+    doc_rigid_mm: float | None
+    doc_compliant_mm: float | None
+    angle_comp_deg: float
+    notes: tuple[str, ...]
+    plan_s: float
+
+
+def _save_grid(grid: ComplianceGrid, file: Path) -> None:
+    file.parent.mkdir(parents=True, exist_ok=True)
+    tmp = file.with_name(file.name + ".tmp.npz")
+    np.savez(
+        tmp,
+        x_mm=grid.x_mm,
+        z_mm=grid.z_mm,
+        influence_mm_n=grid.influence_mm_n,
+        geometry=json.dumps(asdict(grid.geometry)),
+        mesh=json.dumps(asdict(grid.mesh)),
+    )
+    tmp.replace(file)
+
+
+def _load_grid(file: Path) -> ComplianceGrid:
+    with np.load(file) as d:
+        return ComplianceGrid(
+            PlateGeometry(**json.loads(str(d["geometry"]))),
+            MeshSpec(**json.loads(str(d["mesh"]))),
+            np.array(d["x_mm"]),
+            np.array(d["z_mm"]),
+            np.array(d["influence_mm_n"]),
+            SolveTimes(),
+        )
+
+
+def thesis_plan(inputs: PlanInputs, cache_dir: Path) -> tuple[ModelPlan, ComplianceGrid]:
+    """The thesis recipe's plan and the planner's FE grid, cached side by side (a second run, or the
+    tests after a demo, skip the FE work)."""
+    pfile = plan_file(inputs, cache_dir)
+    gfile = pfile.with_suffix(".grid.npz")
+    if gfile.exists() and pfile.exists():
+        d = json.loads(pfile.read_text())
+        return ModelPlan(**{**d, "notes": tuple(d["notes"]), "plan_s": 0.0}), _load_grid(gfile)
+    logging.getLogger("skfem").setLevel(logging.WARNING)  # one INFO line per basis otherwise
+    r: PlanResult = plan_model(inputs)
+    mp = ModelPlan(
+        r.eps_rigid,
+        r.eps_compliant,
+        r.doc_rigid_mm,
+        r.doc_compliant_mm,
+        r.angle_comp_deg,
+        tuple(r.notes),
+        r.timings_s["total"],
+    )
+    _save_grid(r.grid, gfile)
+    pfile.write_text(json.dumps({**mp.__dict__, "notes": list(mp.notes)}))
+    return mp, r.grid
+
+
+def calibrate(
+    inputs: PlanInputs,
+    grid: ComplianceGrid,
+    planed_pts: FloatArray,
+    milled_pts: FloatArray,
+    path: ToolPath,
+    out_file: Path,
+    sources: tuple[str, str],
+) -> tuple[CellCompliance, CellFit]:
+    """``rtctl plan calibrate-cell`` on one cut of this run; the cell file is written to ``out_file``."""
+    plate = build_plate(inputs, grid)
+    where = cut_geometry(path, grid.geometry, inputs.tool.radius_mm)
+    keys = {
+        "height_mm": grid.geometry.height_mm,
+        "width_mm": grid.geometry.width_mm,
+        "material": inputs.material,
+    }
+    fit = fit_cell(plate.model, planed_pts, milled_pts, path, where, sources=sources, plate=keys)
+    details = {
+        "thickness_mm": inputs.thickness_mm,
+        "planed": sources[0],
+        "milled": sources[1],
+        "vise_rad_per_n_mm_sigma": fit.sigma["vise_rad_per_n_mm"],
+        "translational_mm_per_n_sigma": fit.sigma["translational_mm_per_n"],
+        "correlation": fit.correlation,
+        "rms_residual_mm": fit.rms_residual_mm,
+    }
+    c = fit.cell
+    cell = CellCompliance(c.vise_rad_per_n_mm, c.translational_mm_per_n, keys, details, source=str(out_file))
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    save_cell(cell, out_file)
+    return cell, fit
+
+
+class PlatePredictor:
+    """The planner's view of one planed plate: its FE grid, the calibrated cell and the planed face
+    as scanned; it plans the predictive cuts and predicts any path's face."""
+
+    def __init__(
+        self,
+        inputs: PlanInputs,
+        grid: ComplianceGrid,
+        cell: CellCompliance,
+        planed_pts: FloatArray,
+        nominal: ToolPath,
+    ) -> None:
+        self.plate = build_plate(inputs, grid)
+        self.where = cut_geometry(nominal, grid.geometry, inputs.tool.radius_mm)
+        self.face = planed_face(planed_pts, "planed scan")
+        self.nominal = nominal
+        base = self.programmed(nominal)
+        self.model: SurfaceModel = self.plate.model(cell, base)
+
+    def programmed(self, path: ToolPath) -> FloatArray:
+        g = self.plate.grid
+        return programmed_depth_mm(path, self.where, self.face, g.x_mm, g.z_mm)
+
+    def predict(self, path: ToolPath) -> FaceStats:
+        return self.model.predict(self.programmed(path)).stats
+
+    def plan(self, strategy: str) -> tuple[PredictivePlan, ToolPath]:
+        kind: Kind = PREDICTIVE[strategy]  # type: ignore[assignment]
+        p = plan(self.model, kind)
+        prov: dict[str, Any] = {"strategy": strategy, "predicted_error_mm": p.prediction.stats.error_mm}
+        if p.spatial:
+            path = compensated_path(
+                self.nominal,
+                provenance=prov,
+                spatial_x_mm=self.plate.grid.x_mm,
+                spatial_y_mm=p.offset_y_mm,
+                spatial_tilt_deg=p.tilt_deg if p.angle else None,
+                plate_start_x_mm=PLATE_X_MM[0],
+            )
+        else:
+            path = compensated_path(
+                self.nominal,
+                provenance=prov,
+                static_y_mm=float(p.offset_y_mm[0]),
+                tilt_deg=float(p.tilt_deg[0]),
+            )
+        return p, path

@@ -1,0 +1,220 @@
+"""Typed configuration: one TOML file, given explicitly, validated at start.
+
+Every section is a frozen dataclass with safe defaults, so ``rtctl run`` with no file talks to the
+emulators on loopback.  Keys are checked strictly (unknown key → ConfigError naming it).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from rtctl.drivers.ads_tracker import AdsTrackerConfig
+from rtctl.drivers.at960 import AT960Config
+from rtctl.drivers.modbus_spindle import SpindleConfig
+from rtctl.errors import ConfigError
+from rtctl.runtime.configload import from_mapping
+from rtctl.runtime.estimation import EstimatorConfig
+from rtctl.runtime.interlocks import InterlockConfig
+from rtctl.runtime.rt import RtConfig
+from rtctl.runtime.telemetry import MqttConfig
+
+Pose6 = tuple[float, float, float, float, float, float]
+IDENTITY: Pose6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+RSI_DEFAULT_PORT = 49152  # KUKA's examples
+
+
+@dataclass(frozen=True)
+class RsiConfig:
+    """The daemon's RSI endpoint; must match the robot's RSI ethernet config (docs/rsi/)."""
+
+    listen_host: str = "127.0.0.1"
+    listen_port: int = RSI_DEFAULT_PORT
+    robot_address: str = "127.0.0.1"  # only datagrams from this host are obeyed
+    sentype: str = "ImFree"
+    mode: Literal["relative", "absolute"] = "relative"  # RSI_ON(#RELATIVE) / (#ABSOLUTE)
+    cycle_ms: Literal[4, 12] = 4  # IPO_FAST / IPO
+    correction: Literal["cartesian", "joint"] = "cartesian"
+    cartesian_element: str = "RKorr"
+    joint_element: str = "AK"
+    with_stop: bool = False  # send <Stop> (robot-side stop request) with every reply
+    digital_out: str | None = None  # name of a digital-output element, if the config has one
+    max_datagram_bytes: int = 2048
+    # Each reply is computed this long before its packet is due and sent the moment the packet
+    # has been checked (rtctl/runtime/prepared.py, docs/control.md); 0: computed on arrival.
+    prepare_lead_ms: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not 0 < self.listen_port < 65536:
+            raise ConfigError(f"rsi.listen_port: must be 1..65535 (got {self.listen_port})")
+        # The timer is set 1 ms before the lead (rtctl/runtime/prepared.py): both must fit in a cycle.
+        if not 0.0 <= self.prepare_lead_ms < self.cycle_ms - 1:
+            raise ConfigError(
+                f"rsi.prepare_lead_ms: must be in [0, rsi.cycle_ms - 1 = {self.cycle_ms - 1}) "
+                f"(got {self.prepare_lead_ms})"
+            )
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """PID and motion. The PID form and units are in rtctl/runtime/pid.py and docs/control.md."""
+
+    kp: float = 0.05  # per cycle (fraction of the error removed each cycle)
+    ki: float = 0.3  # 1/(s·cycle)
+    kd: float = 0.0  # s/cycle
+    integral_limit_mm_s: float = 2.0
+    integral_limit_deg_s: float = 1.0
+    feedback: bool = True  # False: stream the path open-loop (what --dry-run sets)
+    approach_speed_mm_s: float = 10.0  # robot start pose → path start
+    accel_mm_s2: float = 20.0
+    settle_tolerance_mm: float = 0.02  # error norm to leave the settle phase at the path start
+    settle_time_s: float = 0.3  # ... held this long
+    settle_timeout_s: float = 15.0  # not settled by then → hold with an alarm
+    feed_scale: float = 1.0  # >1 speeds the path up (tests/quick demos only; reported)
+    auto_resume: bool = False  # after a tracker re-lock, resume by itself once settled
+    # Out of the material, base frame: where a spindle fault mid-cut backs the tool off the wall
+    # (docs/spindle-modbus.md). The thesis cell's machined face has its normal along −Y.
+    retract_normal_out: tuple[float, float, float] = (0.0, -1.0, 0.0)
+    estimator: bool = True  # Kalman-filter the tracker samples (False: raw newest sample)
+    estimator_lead_ms: float = 0.0  # predict this far past the packet's arrival (see docs/estimator.md)
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "kd"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"control.{name}: must be ≥ 0 (got {getattr(self, name)})")
+        if not 0 < self.feed_scale <= 100:
+            raise ConfigError(f"control.feed_scale: must be in (0, 100] (got {self.feed_scale})")
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    """Daemon-side correction limits (the robot's own POSCORR limits come on top)."""
+
+    step_mm: float = 0.1  # per cycle and axis (25 mm/s at 4 ms)
+    step_deg: float = 0.02  # per cycle and axis
+    feedback_total_mm: float = 3.0  # |commanded − nominal path| per axis: more is a fault
+    feedback_total_deg: float = 1.0
+    envelope_mm: float = 150.0  # path must stay this close to the robot's pose at RSI_ON
+    envelope_deg: float = 5.0
+    # Newest sample older than this → hold. 1 kHz samples arrive every 1 ms; 20 ms (5 cycles) rides
+    # out scheduler hiccups of a busy PC while the tool moves only ~0.03 mm at milling feeds.
+    tracker_stale_ms: float = 20.0
+
+    def __post_init__(self) -> None:
+        for name, v in vars(self).items():
+            if not v > 0:
+                raise ConfigError(f"limits.{name}: must be > 0 (got {v})")
+
+
+@dataclass(frozen=True)
+class FramesConfig:
+    """Calibrated frames as poses (x y z mm, a b c deg). ``rtctl calibrate`` writes them."""
+
+    T_base_tracker: Pose6 = IDENTITY  # tracker frame expressed in the robot base frame
+    T_tool_probe: Pose6 = IDENTITY  # probe (T-Mac) frame expressed in the tool (TCP) frame
+
+
+@dataclass(frozen=True)
+class TrackerLinkConfig:
+    """Which tracker backend the loop reads, and that backend's own section."""
+
+    backend: Literal["at960", "ads", "none"] = "at960"
+    at960: AT960Config = field(default_factory=AT960Config)
+    ads: AdsTrackerConfig = field(default_factory=AdsTrackerConfig)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """The robot model: joint corrections (rsi.correction = "joint") and path checks need it."""
+
+    model: Literal["kr500", "none"] = "kr500"
+    tool_pose: Pose6 = (0.0, 0.0, 350.0, 0.0, 0.0, 0.0)  # T_flange_tool; calibrate on a real cell
+    check_paths: bool = True  # reachability / joint limits / singularities before a path starts
+
+
+@dataclass(frozen=True)
+class SpindleLinkConfig:
+    """``[spindle]``: backend and the speed the daemon commands before a path starts."""
+
+    backend: Literal["modbus", "none"] = "none"
+    rpm: float = 1000.0  # the thesis's spindle speed
+    modbus: SpindleConfig = field(default_factory=SpindleConfig)
+
+
+@dataclass(frozen=True)
+class ApiConfig:
+    socket: str = ""  # "" → $RTCTL_SOCKET, $RUNTIME_DIRECTORY/rtctl.sock or /tmp/rtctl-<uid>.sock
+    mode: int = 0o660  # owner and group only: operators are in the daemon's group
+
+    def __post_init__(self) -> None:
+        # The socket commands the robot: a bit for "other" would let any local user do so, and a
+        # value outside 0..0o777 is not a file mode at all (``mode = 660`` in decimal is 0o1224).
+        if not 0 <= self.mode <= 0o777:
+            raise ConfigError(
+                "api.mode: not a permission value 0o000..0o777; write it in octal, e.g. 0o660"
+                f" (got {self.mode} = {oct(self.mode)})"
+            )
+        if self.mode & 0o007:
+            raise ConfigError(
+                f"api.mode: must grant nothing to other users, e.g. 0o660 (got {oct(self.mode)})"
+            )
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    enabled: bool = True
+    directory: str = "recordings"
+    flush_interval_s: float = 0.1
+
+
+@dataclass(frozen=True)
+class Config:
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    rsi: RsiConfig = field(default_factory=RsiConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
+    frames: FramesConfig = field(default_factory=FramesConfig)
+    tracker: TrackerLinkConfig = field(default_factory=TrackerLinkConfig)
+    recorder: RecorderConfig = field(default_factory=RecorderConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    spindle: SpindleLinkConfig = field(default_factory=SpindleLinkConfig)
+    interlock: InterlockConfig = field(default_factory=InterlockConfig)
+    mqtt: MqttConfig = field(default_factory=MqttConfig)
+    rt: RtConfig = field(default_factory=RtConfig)
+    api: ApiConfig = field(default_factory=ApiConfig)
+
+    def __post_init__(self) -> None:
+        if self.rsi.correction == "joint" and self.robot.model == "none":
+            raise ConfigError("rsi.correction = 'joint' needs a robot model (robot.model)")
+
+
+def load_config(file: Path | str | None) -> Config:
+    """Read ``file`` (None → all defaults) and validate every key."""
+    if file is None:
+        return Config()
+    file = Path(file)
+    try:
+        data = tomllib.loads(file.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{file}: cannot read: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{file}: not UTF-8 text: {exc}") from exc
+    except ValueError as exc:
+        # TOMLDecodeError, and also the bare ValueError tomllib lets through for an integer
+        # longer than Python's int() digit limit (4300 digits).
+        raise ConfigError(f"{file}: not valid TOML: {exc}") from exc
+    except RecursionError as exc:  # tomllib recurses once per nested array or inline table
+        raise ConfigError(f"{file}: not valid TOML: nested too deeply") from exc
+    cfg = from_mapping(Config, data, where=str(file))
+    try:
+        cfg.estimator.validate()
+        cfg.spindle.modbus.validate()
+        cfg.interlock.validate()
+        cfg.mqtt.validate()
+        cfg.rt.validate()
+    except ConfigError as exc:
+        raise ConfigError(f"{file}: {exc}") from exc
+    return cfg

@@ -1,0 +1,385 @@
+"""The daemon: links up, the control cycle on every robot packet, the supervisor around it.
+
+Lifetimes nest as ``async with`` blocks, inner ones closing first: tracker → recorder → RSI
+socket → control API; one TaskGroup owns the background tasks (supervisor, signals).  On
+SIGTERM the daemon holds the robot, keeps answering for a moment so the robot sees "stay still"
+rather than silence, flushes the recording and exits 0.
+
+With feedback off (``--dry-run``) the tracker is optional (:func:`open_tracker`): commissioning
+RSI on a new robot comes before any tracker is set up.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import signal
+import sys
+import time
+from contextlib import AsyncExitStack
+from pathlib import Path
+from typing import Any
+
+from rtctl.api import ApiServer, default_socket_path
+from rtctl.drivers.rsi import RsiLink, builder_for
+from rtctl.drivers.spindle import Spindle
+from rtctl.drivers.tracker import Tracker
+from rtctl.errors import DeviceError, RtctlError, SafetyError
+from rtctl.path import load_path
+from rtctl.runtime.config import Config
+from rtctl.runtime.control import Controller
+from rtctl.runtime.devices import make_spindle, make_tracker
+from rtctl.runtime.prepared import ReplyPreparer, reply_counts
+from rtctl.runtime.recorder import Recorder
+from rtctl.runtime.rt import apply as apply_rt
+from rtctl.runtime.safety import State
+from rtctl.runtime.sdnotify import Notifier, Watchdog
+from rtctl.runtime.telemetry import Telemetry
+
+log = logging.getLogger(__name__)
+
+SIGTERM_GRACE_S = 0.3  # keep answering "hold" this long after SIGTERM before closing the socket
+
+
+async def open_tracker(cfg: Config, stack: AsyncExitStack) -> tuple[Tracker | None, str | None]:
+    """The configured tracker, opened on ``stack``, and why it is not used (None: it is).
+
+    With feedback on, a tracker that cannot be opened stops the daemon (DeviceError naming the
+    device): a closed-loop cut never starts blind.  With feedback off (``--dry-run``, the first
+    thing an integrator runs on a new robot) the tracker is optional: it is opened if it answers,
+    so the recording still shows what it measured, and otherwise the daemon runs without one.
+    """
+    tracker = make_tracker(cfg.tracker)
+    feedback = cfg.control.feedback
+    if tracker is None:
+        return None, None if feedback else "feedback off; no tracker configured"
+    if feedback:
+        await stack.enter_async_context(tracker)
+        return tracker, None
+    try:
+        await stack.enter_async_context(tracker)
+    except DeviceError as exc:
+        log.warning("feedback off: running without the tracker (%s)", exc)
+        return None, f"feedback off; {exc}"
+    log.info("feedback off: the tracker is recorded but does not steer the robot")
+    return tracker, "feedback off; recorded only"
+
+
+class Daemon:
+    def __init__(
+        self,
+        config: Config,
+        path_file: Path | None = None,
+        auto_start: bool = False,
+        socket_path: Path | None = None,
+        max_seconds: float | None = None,
+        exit_when_done: bool = False,
+    ) -> None:
+        self.cfg = config
+        self.path_file = path_file
+        self.auto_start = auto_start
+        self.socket_path = socket_path or (
+            Path(config.api.socket) if config.api.socket else default_socket_path()
+        )
+        self.max_seconds = max_seconds
+        self.exit_when_done = exit_when_done
+        self.controller: Controller | None = None
+        self.link: RsiLink | None = None
+        self.preparer: ReplyPreparer | None = None
+        self.recorder: Recorder | None = None
+        self.spindle: Spindle | None = None
+        self.telemetry: Telemetry | None = None
+        self.watchdog: Watchdog | None = None
+        self.tracker_unused: str | None = None  # why the loop does not use the tracker, if it does not
+        self._stop = asyncio.Event()
+        self.started_mono_s = time.monotonic()
+
+    # ----- API -----
+    async def handle(self, req: dict[str, Any]) -> dict[str, Any]:
+        ctl = self.controller
+        assert ctl is not None
+        cmd = str(req.get("cmd"))
+        try:
+            if cmd == "status":
+                return {"ok": True, **self.status()}
+            if cmd == "load":
+                ctl.load_path(load_path(str(req.get("path"))))
+                return {"ok": True, "state": ctl.state.value}
+            if cmd == "spindle":
+                if self.spindle is None:
+                    return {"ok": False, "error": "no spindle configured (spindle.backend)"}
+                rpm = float(req.get("rpm", self.cfg.spindle.rpm))
+                if not (0.0 <= rpm <= self.cfg.spindle.modbus.max_rpm):
+                    return {"ok": False, "error": f"rpm must be in 0..{self.cfg.spindle.modbus.max_rpm:g}"}
+                if rpm == 0.0:
+                    await self.spindle.stop()
+                else:
+                    await self.spindle.set_speed(rpm)
+                return {"ok": True}
+            if cmd == "start":
+                await self.check_path()
+            if cmd in ("arm", "start", "hold", "resume", "stop", "ack"):
+                ctl.command(cmd)
+                return {"ok": True, "state": ctl.state.value}
+        except SafetyError as exc:
+            return {"ok": False, "error": str(exc), "code": exc.code}
+        except RtctlError as exc:
+            return {"ok": False, "error": str(exc)}
+        return {"ok": False, "error": f"unknown command {cmd!r}"}
+
+    def _start_blocker_text(self) -> str | None:
+        ctl = self.controller
+        assert ctl is not None
+        blocker = ctl.start_blocker() if ctl.state is State.ARMED else None
+        return None if blocker is None else blocker.text
+
+    async def check_path(self) -> None:
+        """Reachability, joint limits and singularities of the loaded path, off the event loop.
+
+        The IK of every point takes tens of milliseconds: in a worker thread the RSI cycle keeps
+        its slot (the GIL switch interval is 0.5 ms).  Raises RobotModelError naming the first
+        bad point.
+        """
+        ctl = self.controller
+        assert ctl is not None
+        if ctl.path is None or ctl.robot_model is None or not self.cfg.robot.check_paths:
+            return
+        from rtctl.robot.model import THESIS_HOME_Q_DEG, RobotModel
+        from rtctl.robot.pathcheck import check_path
+
+        seed = ctl.last_q_deg if ctl.last_q_deg is not None else THESIS_HOME_Q_DEG
+        points = ctl.path.commanded_mm_deg
+        model = RobotModel(tool_pose=self.cfg.robot.tool_pose)  # its own Data: not shared with the cycle
+        report = await asyncio.to_thread(check_path, model, points, seed)
+        log.info(
+            "path check passed: %d points, worst singularity measure at point %d",
+            len(points),
+            report.worst_sigma_index,
+        )
+
+    def status(self) -> dict[str, Any]:
+        ctl, link = self.controller, self.link
+        assert ctl is not None and link is not None
+        now = time.monotonic()
+        return {
+            "state": ctl.state.value,
+            "phase": ctl.phase.value,
+            "progress": round(ctl.progress, 4),
+            "path": ctl.path.source if ctl.path else None,
+            "robot_connected": ctl.robot_connected(now),  # and its RSI session steady
+            "cycles": ctl.stats.cycles,
+            "robot_late_count": ctl.rsi.last_delay,
+            "rsi_restarts": ctl.rsi.restarts,  # robot RSI_ON calls after its first session
+            # How the replies were made: prepared before their packet, or computed on arrival
+            # and why (rtctl/runtime/prepared.py).
+            "replies": reply_counts(self.preparer.counts if self.preparer else None, ctl.stats.cycles),
+            "error_mm": None if ctl.stats.err_norm_mm != ctl.stats.err_norm_mm else ctl.stats.err_norm_mm,
+            "correction_total": [round(float(v), 4) for v in ctl.total],
+            "last_processing_us": link.counters.last_reply_ns / 1000.0,
+            "max_processing_us": link.counters.max_reply_ns / 1000.0,
+            "link": {
+                k: getattr(link.counters, k)
+                for k in (
+                    "received",
+                    "replied",
+                    "foreign",
+                    "malformed",
+                    "no_ipoc",
+                    "oversized",
+                    "handler_errors",
+                )
+            },
+            "tracker": self._tracker_status(now),
+            "alarms": [{"code": a.code, "message": a.message, "acked": a.acked} for a in ctl.alarms[-10:]],
+            "recording": str(self.recorder.file) if self.recorder else None,
+            "start_blocker": self._start_blocker_text(),
+            "spindle": self._spindle_status(),
+            "telemetry": None
+            if self.telemetry is None
+            else {"connected": self.telemetry.connected, "dropped": self.telemetry.counters.dropped},
+        }
+
+    def _tracker_status(self, now: float) -> dict[str, Any] | None:
+        """None: no tracker and feedback on (a start is refused); ``used`` False: feedback off."""
+        ctl = self.controller
+        assert ctl is not None
+        tr, unused = ctl.tracker, self.tracker_unused
+        out: dict[str, Any] = {"used": unused is None}
+        if unused is not None:
+            out["not_used"] = unused
+        if tr is None:
+            return None if unused is None else out | {"connected": False}
+        sample = tr.latest()
+        return out | {
+            "connected": tr.connected,
+            "status": int(sample.status) if sample else None,
+            "age_ms": round(ctl.pose_source.age_ms(sample, now), 2) if sample else None,
+            "samples": tr.counters.samples,
+            "malformed": tr.counters.malformed,
+        }
+
+    def _spindle_status(self) -> dict[str, Any] | None:
+        if self.spindle is None:
+            return None
+        s = self.spindle.state()
+        return {
+            "connected": self.spindle.connected,
+            "speed_rpm": s.speed_rpm if s else None,
+            "setpoint_rpm": s.setpoint_rpm if s else None,
+            "running": s.running if s else None,
+            "fault": s.fault if s else None,
+            "fault_code": s.fault_code if s else None,
+        }
+
+    # ----- supervisor: everything that must not sit in the cycle -----
+    async def _supervise(self) -> None:
+        ctl = self.controller
+        assert ctl is not None
+        started = checked = spun_up = False
+        alarms_sent = 0
+        while not self._stop.is_set():
+            await asyncio.sleep(0.02)
+            now = time.monotonic()
+            if self.watchdog is not None:
+                self.watchdog.loop_alive(now)  # a stalled event loop stops the systemd pings
+            tm = self.telemetry
+            if tm is not None:
+                tm.offer_status(self.status())
+                for a in ctl.alarms[alarms_sent:]:
+                    tm.alarm({"code": a.code, "message": a.message})
+            alarms_sent = len(ctl.alarms)
+            if self.auto_start and not spun_up and self.spindle is not None and ctl.state is State.ARMED:
+                spun_up = True
+                try:
+                    await self.spindle.set_speed(self.cfg.spindle.rpm)
+                except RtctlError as exc:
+                    ctl.raise_alarm("spindle", f"cannot start the spindle: {exc}")
+            if self.auto_start and not started and ctl.state is State.ARMED and ctl.start_blocker() is None:
+                try:
+                    if not checked:
+                        await self.check_path()
+                        checked = True
+                    ctl.command("start")
+                    started = True
+                except SafetyError as exc:  # a precondition flickered (e.g. one late sample): retry
+                    log.info("auto-start deferred: %s", exc)
+                except RtctlError as exc:
+                    started = True  # the path itself is bad: never retry it
+                    ctl.raise_alarm("start_refused", str(exc))
+                    log.error("path not started: %s", exc)
+            if self.exit_when_done and started and ctl.state in (State.DONE, State.FAULT):
+                log.info("path finished in state %s; exiting", ctl.state.value)
+                self._stop.set()
+            if self.max_seconds is not None and time.monotonic() - self.started_mono_s > self.max_seconds:
+                log.warning("max run time reached; exiting")
+                self._stop.set()
+
+    async def _on_signal(self) -> None:
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, self._terminate)
+        await self._stop.wait()
+
+    def _terminate(self) -> None:
+        ctl = self.controller
+        if ctl is not None and ctl.state is State.RUNNING:
+            try:
+                ctl.command("hold")
+                ctl.raise_alarm("sigterm", "daemon stopping: robot held")
+            except SafetyError:
+                pass
+        log.info("stop requested")
+        self._stop.set()
+
+    async def run(self) -> int:
+        cfg = self.cfg
+        notifier = Notifier()
+        async with AsyncExitStack() as stack:
+            stack.callback(notifier.close)
+            tracker, self.tracker_unused = await open_tracker(cfg, stack)
+            spindle = make_spindle(cfg.spindle)
+            if spindle is not None:
+                self.spindle = await stack.enter_async_context(spindle)
+            if cfg.recorder.enabled:
+                self.recorder = await stack.enter_async_context(
+                    Recorder(cfg.recorder.directory, cfg.recorder.flush_interval_s)
+                )
+            ctl = Controller(cfg, tracker, self.recorder.append if self.recorder else None)
+            self.controller = ctl
+            self._install_checks(ctl)
+            # Real-time scheduling, locked memory and a frozen GC once everything is loaded, and
+            # before the robot's socket exists: mlockall of a big process takes a few hundred ms,
+            # which must not fall between a robot packet and its answer (rtctl/runtime/rt.py; a refusal is
+            # one clear log line and the daemon carries on).
+            apply_rt(cfg.rt)
+            r = cfg.rsi
+            builder = builder_for(
+                r.sentype, r.correction, r.cartesian_element, r.joint_element, r.with_stop, r.digital_out
+            )
+            self.link = await stack.enter_async_context(
+                RsiLink(
+                    r.listen_host,
+                    r.listen_port,
+                    r.robot_address,
+                    ctl.cycle,
+                    ctl.hold_correction,
+                    builder,
+                    r.max_datagram_bytes,
+                    self.recorder.stamp_tx if self.recorder else None,
+                )
+            )
+            if r.prepare_lead_ms > 0:
+                loop = asyncio.get_running_loop()
+                self.preparer = ReplyPreparer(ctl, builder, r.prepare_lead_ms, loop.call_later)
+                self.link.handler = self.preparer.compute
+                self.link.prepared = self.preparer
+                self.link.after_reply = self.preparer.after_reply
+            elif ctl.estimator is not None:
+                self.link.after_reply = ctl.after_reply
+            await stack.enter_async_context(ApiServer(self.socket_path, self.handle, cfg.api.mode))
+            if cfg.mqtt.enabled:
+                self.telemetry = await stack.enter_async_context(
+                    Telemetry(cfg.mqtt, on_command=self._mqtt_command if cfg.mqtt.commands else None)
+                )
+            self.watchdog = await stack.enter_async_context(Watchdog(notifier))
+            if self.path_file is not None:
+                ctl.load_path(load_path(self.path_file))
+                ctl.command("arm")
+            sys.setswitchinterval(0.0005)  # helper threads must hand the GIL back quickly
+            notifier.ready(f"RSI on {r.listen_host}:{self.link.bound_port}")
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(self._supervise(), name="supervisor")
+                tg.create_task(self._on_signal(), name="signals")
+            notifier.stopping("holding the robot and flushing the recording")
+            # Answer "hold" for a moment so the robot sees "stay still", not silence, then close.
+            await asyncio.sleep(SIGTERM_GRACE_S)
+        log.info("daemon stopped")
+        return 0
+
+    def _install_checks(self, ctl: Controller) -> None:
+        """Start preconditions and mid-cut hold checks from the recorder and the spindle."""
+        if self.recorder is not None:
+            rec = self.recorder
+            ctl.preconditions.append(lambda: rec.error)  # no cut we cannot record
+            ctl.hold_checks.append(lambda: rec.error)
+        if self.spindle is not None:
+            sp = self.spindle
+            interlock = self.cfg.interlock.interlock()
+            ctl.interlock_cfg = self.cfg.interlock
+
+            def may_start() -> str | None:
+                ok, why = interlock.may_start(sp.state(), time.monotonic())
+                return None if ok else why
+
+            ctl.preconditions.append(may_start)
+            ctl.retract_checks.append(lambda: interlock.must_hold(sp.state(), time.monotonic()))
+
+    async def _mqtt_command(self, name: str, args: dict[str, Any]) -> None:
+        """Authenticated MQTT commands (rtctl/runtime/telemetry.py allows only status, hold and stop)."""
+        ctl = self.controller
+        if ctl is None or name == "status":
+            return
+        try:
+            ctl.command(name)
+        except SafetyError as exc:
+            log.warning("MQTT command %s refused: %s", name, exc)

@@ -1,0 +1,273 @@
+"""Reply first (rtctl.runtime.prepared): each reply is computed before its packet, and when it cannot be
+used the packet gets exactly the reply it would have got without preparation.
+
+Two controllers see the same packets and tracker samples: one with the preparer, one computing
+every reply on arrival (the reference).  The estimator is off so that both measure the same
+sample (with it, the prepared reply also sees the samples of the last millisecond, which is the
+point of preparing late).  The event loop's timer is the test's: it fires when the test says.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from rtctl.drivers.rsi import builder_for
+from rtctl.drivers.rsi_protocol import RobotPacket
+from rtctl.examples import thesis_cut_path
+from rtctl.runtime.config import Config
+from rtctl.runtime.control import Controller
+from rtctl.runtime.prepared import KINDS, ReplyPreparer, reply_counts
+from rtctl.runtime.rsi_session import MIN_SESSION_CYCLES
+from rtctl.runtime.safety import Phase, State
+from rtctl.testing.memory import MemoryTracker
+
+CYCLE_NS = 4_000_000
+START = np.array([1470.0, -25.0, 830.0, 0.0, 0.0, 180.0])
+ZERO6 = (0.0,) * 6
+
+
+LEAD_MS = 1.0  # reply-first's lead, as the default rsi.prepare_lead_ms (the tests hold it fixed)
+
+
+class Handle:
+    def __init__(self, delay_s: float, fn: object) -> None:
+        self.delay_s, self.fn, self.cancelled = delay_s, fn, False
+
+    def cancel(self) -> None:
+        self.cancelled = True
+
+
+class Timer:
+    """``loop.call_later`` as the test runs it: the handles wait until :meth:`fire`."""
+
+    def __init__(self) -> None:
+        self.handles: list[Handle] = []
+
+    def __call__(self, delay_s: float, fn: object) -> Handle:
+        h = Handle(delay_s, fn)
+        self.handles.append(h)
+        return h
+
+    def fire(self) -> bool:
+        live = [h for h in self.handles if not h.cancelled]
+        self.handles.clear()
+        for h in live:
+            h.fn()  # type: ignore[operator]
+        return bool(live)
+
+
+class Side:
+    """A controller, its tracker and a robot that obeys it (#RELATIVE: it adds each reply)."""
+
+    def __init__(self, cfg: Config, clock: list[int]) -> None:
+        self.tracker = MemoryTracker(lambda: clock[0] / 1e9)
+        self.rows: list[tuple[object, ...]] = []
+        self.ctl = Controller(cfg, self.tracker, record=self.rows.append, clock=lambda: clock[0] / 1e9)
+        self.commanded = START.copy()
+
+
+class Rig:
+    def __init__(self, mode: str = "relative", correction: str = "cartesian") -> None:
+        cfg = Config()
+        cfg = replace(
+            cfg,
+            rsi=replace(cfg.rsi, mode=mode, correction=correction),  # type: ignore[arg-type]
+            control=replace(cfg.control, estimator=False, feed_scale=10.0),
+        )
+        self.t_ns = [10_000 * CYCLE_NS]
+        self.timer = Timer()
+        self.ref = Side(cfg, self.t_ns)
+        self.dut = Side(cfg, self.t_ns)
+        r = cfg.rsi
+        builder = builder_for(r.sentype, r.correction, r.cartesian_element, r.joint_element, False, None)
+        self.prep = ReplyPreparer(self.dut.ctl, builder, LEAD_MS, self.timer, clock_ns=lambda: self.t_ns[0])
+        self.builder = builder
+        self.ipoc = 1_000_000
+        self.delay = 0
+        self.kinds: list[str] = []
+        self.mode = mode
+
+    def packet(self, side: Side, ipoc: int) -> RobotPacket:
+        here = tuple(float(v) for v in side.commanded)
+        q = (0.0, -90.0, 90.0, 0.0, 45.0, 0.0)
+        return RobotPacket(ipoc, here, here, q, q, self.delay)  # type: ignore[arg-type]
+
+    def step(
+        self,
+        prepare: bool = True,
+        late_ns: int = 0,
+        ipoc_step: int = 4,
+        between: object = None,
+        samples: bool = True,
+        late_reply: bool = False,
+    ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """One cycle: samples of the tool, the preparation (if the timer is let fire), anything
+        ``between`` (a callable on both controllers), then the packet, ``late_ns`` late;
+        ``late_reply``: the reply reaches the robot too late (not applied, counted in Delay)."""
+        self.ipoc += ipoc_step
+        for side in (self.ref, self.dut):
+            if samples:
+                side.tracker.put(side.commanded)
+        if prepare:
+            self.timer.fire()
+        if callable(between):
+            between(self.ref.ctl)
+            between(self.dut.ctl)
+        self.t_ns[0] += ipoc_step * 1_000_000 + late_ns
+        out_ref = self.ref.ctl.cycle(self.packet(self.ref, self.ipoc), self.t_ns[0])
+        out_dut = self._link(self.packet(self.dut, self.ipoc), self.t_ns[0])
+        self.t_ns[0] -= late_ns  # the robot's clock does not move with one late packet
+        if late_reply:
+            self.delay += 1
+            return out_ref, out_dut
+        for side, out in ((self.ref, out_ref), (self.dut, out_dut)):
+            if self.mode == "relative":
+                side.commanded = side.commanded + np.array(out)
+            else:
+                side.commanded = START + np.array(out)
+        return out_ref, out_dut
+
+    def _link(self, pkt: RobotPacket, t_rx_ns: int) -> tuple[float, ...]:
+        """What drivers/rsi.py does with a parsed packet."""
+        reply = self.prep.take(pkt.ipoc, pkt.delay, t_rx_ns)
+        if reply is not None:
+            p = self.prep._pending
+            assert p is not None and reply == self.builder.build(pkt.ipoc, p.out)
+            self.prep.committed(pkt, t_rx_ns)
+            self.kinds.append("prepared")
+            out = p.out
+        else:
+            out = self.prep.compute(pkt, t_rx_ns)
+            self.kinds.append(self.prep._kind)
+            reply = self.builder.build(pkt.ipoc, out)
+        assert f"<IPOC>{pkt.ipoc}</IPOC>".encode() in reply  # every reply names its packet
+        self.prep.after_reply()
+        return out
+
+    def into_the_cut(self) -> None:
+        for _ in range(MIN_SESSION_CYCLES):
+            self.step()
+        for ctl in (self.ref.ctl, self.dut.ctl):
+            ctl.load_path(thesis_cut_path())
+            ctl.command("arm")
+            ctl.command("start")
+        for _ in range(3000):
+            self.step()
+            if self.dut.ctl.phase is Phase.CUT and self.ref.ctl.phase is Phase.CUT:
+                break
+        assert self.dut.ctl.phase is Phase.CUT and self.dut.ctl.state is State.RUNNING
+
+
+def same(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
+    # The reply carries 5 decimals; the controllers agree to the last bit.
+    return a == b
+
+
+def test_a_prepared_reply_is_the_reply_computed_on_arrival_to_the_last_bit() -> None:
+    rig = Rig()
+    rig.into_the_cut()
+    outs = [rig.step() for _ in range(200)]
+    assert all(same(r, d) for r, d in outs)
+    assert any(np.any(np.array(d) != 0) for _, d in outs)  # the robot moves: a real comparison
+    assert rig.kinds[0] == "first" and set(rig.kinds[1:]) == {"prepared"}
+    # The state the packet's bookkeeping leaves is the reference's too.
+    assert np.array_equal(rig.ref.ctl.total, rig.dut.ctl.total)
+    assert rig.dut.rows[-1][-1] == "prepared" and rig.ref.rows[-1][-1] == "off"
+    assert rig.dut.rows[-1][:-1] == rig.ref.rows[-1][:-1]  # the recording says the same
+
+
+@pytest.mark.parametrize("mode", ["relative", "absolute"])
+def test_every_fallback_gives_the_packet_the_reply_it_would_have_got(mode: str) -> None:
+    rig = Rig(mode)
+    rig.into_the_cut()
+
+    def check(kind: str, **step: object) -> None:
+        n = len(rig.kinds)
+        r, d = rig.step(**step)  # type: ignore[arg-type]
+        assert rig.kinds[n] == kind and same(r, d), (kind, r, d)
+        r, d = rig.step()  # and the next one is prepared again, and still the same
+        assert rig.kinds[n + 1] == "prepared" and same(r, d), (kind, "after")
+
+    check("early", prepare=False)  # the packet came before the timer fired
+    check("stale", late_ns=3_000_000)  # 3 ms past due: prepared 4 ms before it came
+    check("ipoc", ipoc_step=8)  # a packet lost on the way
+
+    def robot_counts_a_late_reply(_ctl: Controller) -> None:
+        rig.delay = 1  # both robots say so in this packet
+
+    check("delay", between=robot_counts_a_late_reply)
+    check("changed", between=lambda ctl: ctl.command("hold"))
+    assert rig.dut.ctl.state is State.HOLD and rig.ref.ctl.state is State.HOLD
+    check("changed", between=lambda ctl: ctl.command("resume"))
+    assert rig.dut.ctl.state is State.RUNNING
+    counts = reply_counts(rig.prep.counts, rig.dut.ctl.stats.cycles)
+    assert set(counts) == set(KINDS) and sum(counts.values()) == rig.dut.ctl.stats.cycles
+    assert [counts[k] for k in ("early", "stale", "ipoc", "delay", "changed")] == [1, 1, 1, 1, 2]
+
+
+def test_a_prepared_reply_the_robot_got_too_late_is_undone_like_one_computed_on_arrival() -> None:
+    rig = Rig()
+    rig.into_the_cut()
+    for _ in range(100):
+        rig.step()
+    for _ in range(3):  # three prepared replies in a row come too late
+        assert same(*rig.step(late_reply=True))
+    outs = [rig.step() for _ in range(50)]
+    assert all(same(r, d) for r, d in outs)
+    assert rig.dut.ctl.stats.lost_steps_redone == rig.ref.ctl.stats.lost_steps_redone == 3
+    assert np.array_equal(rig.dut.ctl.sp, rig.ref.ctl.sp)
+    assert np.array_equal(rig.dut.commanded, rig.ref.commanded)
+
+
+def test_a_late_timer_never_prepares_for_a_packet_already_answered() -> None:
+    rig = Rig()
+    rig.into_the_cut()
+    rig.step(prepare=False)  # answered on arrival; its timer is cancelled
+    assert rig.kinds[-1] == "early"
+    stale = [h for h in rig.timer.handles if h.cancelled]
+    assert len(stale) == 1 and len([h for h in rig.timer.handles if not h.cancelled]) == 1
+
+
+def test_a_repeated_packet_is_answered_still_and_the_next_keeps_its_prepared_reply() -> None:
+    rig = Rig()
+    rig.into_the_cut()
+    for side in (rig.ref, rig.dut):
+        side.tracker.put(side.commanded)
+    rig.timer.fire()  # the reply for the next packet is prepared, on these samples
+    pkt = rig.packet(rig.dut, rig.ipoc)  # the last packet, again
+    total = rig.dut.ctl.total.copy()
+    assert rig._link(pkt, rig.t_ns[0] + 100_000) == ZERO6
+    assert rig.kinds[-1] == "repeat" and np.array_equal(rig.dut.ctl.total, total)
+    assert rig.ref.ctl.cycle(rig.packet(rig.ref, rig.ipoc), rig.t_ns[0] + 100_000) == ZERO6
+    assert rig.ref.ctl.state is State.RUNNING and rig.dut.ctl.state is State.RUNNING  # no "restart"
+    r, d = rig.step(prepare=False, samples=False)  # no second preparation: it was prepared
+    assert rig.kinds[-1] == "prepared" and same(r, d)
+
+
+def test_joint_corrections_are_computed_on_arrival() -> None:
+    rig = Rig(correction="joint")
+    for _ in range(5):
+        rig.step()
+    assert rig.kinds[0] == "first" and set(rig.kinds[1:]) == {"joint"}
+
+
+def test_the_preparation_runs_the_lead_before_the_packet_is_due() -> None:
+    rig = Rig()
+    for _ in range(3):
+        rig.step(prepare=False)
+    (h,) = [h for h in rig.timer.handles if not h.cancelled]
+    # After a reply at t_rx (the test's clock stands there): next packet due 4 ms later; the
+    # timer is set a millisecond earlier still, for the event loop's whole-millisecond waits.
+    assert h.delay_s == pytest.approx((4.0 - LEAD_MS - 1.0) / 1000.0, abs=1e-9)
+
+
+def test_the_phase_follows_the_robot_and_ignores_jitter() -> None:
+    rig = Rig()
+    for k in range(200):  # every packet 0.3 ms early or late, in turn, around the robot's 4 ms
+        rig.step(late_ns=300_000 if k % 2 else -300_000)
+    est = rig.prep._t_est_ns
+    assert est is not None and abs(est - rig.t_ns[0]) < 40_000  # the grid, within 40 µs
+    assert set(rig.kinds[1:]) == {"prepared"}  # jitter inside the lead costs no preparation

@@ -1,0 +1,96 @@
+"""rtctl.runtime.rt: each setting succeeds where the kernel allows it and degrades with one line where not.
+
+Both paths run in a child process: a SCHED_FIFO or mlockall'ed pytest would outlive the test.
+The degrade child has its limits cut to zero and, when started as root, CAP_SYS_NICE and
+CAP_IPC_LOCK dropped from its bounding set, so the kernel refuses with EPERM as it would for an
+unprivileged daemon without LimitRTPRIO/LimitMEMLOCK.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import resource
+import subprocess
+import sys
+
+import pytest
+
+from rtctl.errors import ConfigError
+from rtctl.runtime.rt import RtConfig
+
+CHILD = """
+import json, logging, os, sys
+logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(levelname)s %(message)s")
+from rtctl.runtime.rt import RtConfig, apply
+cpus = tuple(sorted(os.sched_getaffinity(0)))[:1]
+res = apply(RtConfig(priority=10, cpus=cpus))
+print(json.dumps({r.name: [r.ok, r.detail] for r in res}))
+print(json.dumps({"policy": os.sched_getscheduler(0), "affinity": sorted(os.sched_getaffinity(0))}))
+"""
+
+PR_CAPBSET_DROP = 24
+CAP_IPC_LOCK = 14
+CAP_SYS_NICE = 23
+
+
+def run_child(unprivileged: bool) -> tuple[dict[str, list[object]], dict[str, object], str]:
+    def drop() -> None:
+        resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
+        resource.setrlimit(resource.RLIMIT_MEMLOCK, (0, 0))
+        libc = ctypes.CDLL(None, use_errno=True)
+        for cap in (CAP_SYS_NICE, CAP_IPC_LOCK):
+            libc.prctl(PR_CAPBSET_DROP, cap, 0, 0, 0)  # fails harmlessly when we have no caps anyway
+
+    p = subprocess.run(
+        [sys.executable, "-c", CHILD],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        preexec_fn=drop if unprivileged else None,
+    )
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.splitlines()
+    return json.loads(lines[0]), json.loads(lines[1]), p.stderr
+
+
+def privileged() -> bool:
+    soft, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    return os.geteuid() == 0 or soft >= 10
+
+
+def test_degrades_with_one_clear_line_each_when_refused() -> None:
+    res, now, log = run_child(unprivileged=True)
+    assert res["sched_fifo"] == [False, "EPERM: Operation not permitted"]
+    assert res["mlockall"][0] is False and str(res["mlockall"][1]).startswith("EPERM")
+    assert res["gc_freeze"][0] is True and res["affinity"][0] is True
+    assert now["policy"] == os.SCHED_OTHER
+    warnings = [ln for ln in log.splitlines() if ln.startswith("WARNING")]
+    assert len(warnings) == 2
+    assert "SCHED_FIFO priority 10 refused (EPERM" in warnings[0] and "LimitRTPRIO=10" in warnings[0]
+    assert "mlockall" in warnings[1] and "LimitMEMLOCK=infinity" in warnings[1]
+
+
+def test_succeeds_where_the_kernel_allows() -> None:
+    if not privileged():  # the degrade path has its own test above; this one needs the privilege
+        pytest.skip("needs root or RLIMIT_RTPRIO >= 10 (LimitRTPRIO=10) to test the privileged path")
+    res, now, log = run_child(unprivileged=False)
+    assert res["sched_fifo"] == [True, "SCHED_FIFO priority 10"]
+    assert res["mlockall"] == [True, "MCL_CURRENT|MCL_FUTURE"]
+    assert now["policy"] == os.SCHED_FIFO and len(now["affinity"]) == 1  # type: ignore[arg-type]
+    assert "WARNING" not in log
+
+
+def test_bad_affinity_degrades_instead_of_raising() -> None:
+    from rtctl.runtime.rt import set_affinity
+
+    before = os.sched_getaffinity(0)
+    r = set_affinity([4095])
+    assert not r.ok and r.detail.startswith("EINVAL")
+    assert os.sched_getaffinity(0) == before
+
+
+def test_config_validation() -> None:
+    with pytest.raises(ConfigError, match=r"rt\.priority"):
+        RtConfig(priority=0).validate()
