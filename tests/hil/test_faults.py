@@ -443,6 +443,17 @@ def test_sigkill_mid_cut_recording_intact_robot_stops_daemon_restarted(
     with ExitStack() as stack:
         sup = stack.enter_context(Supervisor(make))
         first = sup.current
+        # The robot calls RSI_ON on its own schedule, before the daemon listens: a daemon that
+        # binds in the last cycles of such a session answers it too late, the robot stops RSI and
+        # calls it again (a CI run: 10 late answers, then an IPOC gap of 1.36 s, all while idle).
+        # What this test checks starts with the first steady session: the robot's counts and the
+        # recording's rows are taken from there (both clocks are CLOCK_MONOTONIC).
+        deadline = time.monotonic() + 30
+        while not (st0 := first.api("status"))["robot_connected"]:
+            assert time.monotonic() < deadline, st0
+            time.sleep(0.05)
+        base = cell.request("stats")  # first, so the rows after t_steady_ns are all in its counts
+        t_steady_ns = time.monotonic_ns()
         assert first.api("load", path=EXAMPLE)["ok"] and first.api("arm")["ok"]
         deadline = time.monotonic() + 30
         while not (reply := first.api("start"))["ok"]:
@@ -484,10 +495,12 @@ def test_sigkill_mid_cut_recording_intact_robot_stops_daemon_restarted(
     cols = load_recording(files[0])  # every complete line parses; the torn last one is dropped
     assert_sent_steps_bounded(cols)
     assert_sent_steps_bounded(load_recording(files[1]))
-    ipoc = cols["ipoc"]
+    steady = cols["t_rx_ns"] >= t_steady_ns
+    ipoc = cols["ipoc"][steady]
+    assert len(ipoc) > 250, "the steady session is in the recording"
     assert np.all(np.diff(ipoc) == CYCLE_MS), "IPOC holes before the kill"
-    assert "cut" in set(cols["phase"])
-    lost = at_kill["replies"] - len(ipoc)
+    assert "cut" in set(cols["phase"][steady])
+    lost = at_kill["replies"] - base["replies"] - len(ipoc)
     print(
         f"SIGKILL: {len(ipoc)} cycles recorded, robot had {at_kill['replies']} replies "
         f"({before['replies']} 0.1 s before): {lost} cycles not on disk; robot {robot}"
@@ -496,9 +509,11 @@ def test_sigkill_mid_cut_recording_intact_robot_stops_daemon_restarted(
     # The recording may also hold answers the robot judged late (a VM stall): it counts those as
     # misses, and reads them after their cycle closed (late_arrivals) or a cycle later as
     # wrong-IPOC, so they are not in its "replies".
-    late_answers = at_kill["wrong_ipoc"] + at_kill["late_arrivals"] + 1  # + one left unread by the kill
+    late_answers = sum(at_kill[k] - base[k] for k in ("wrong_ipoc", "late_arrivals")) + 1  # + one unread
     assert -late_answers <= lost <= 75
-    assert robot["rsi_timeouts"] == 1 and robot["sessions"] - robot["rsi_on_failures"] == 2
+    # Since the steady session: the kill's timeout, and one answered session after it.
+    assert robot["rsi_timeouts"] - base["rsi_timeouts"] == 1
+    assert (robot["sessions"] - base["sessions"]) - (robot["rsi_on_failures"] - base["rsi_on_failures"]) == 1
 
 
 def _answers(d: DaemonProcess) -> bool:
