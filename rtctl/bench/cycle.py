@@ -41,6 +41,7 @@ import numpy as np
 from rtctl.examples import thesis_cut_path
 from rtctl.path import save_path
 from rtctl.recording import read_header
+from rtctl.testing.host import CpuTimes, busy_share, steal_share
 from rtctl.testing.procs import CellProcess, DaemonProcess, _Proc, free_port, temp_workdir
 
 GOAL_P999_US = 1000.0
@@ -137,12 +138,19 @@ def machine() -> dict[str, Any]:
     }
 
 
-def _cpu_jiffies() -> tuple[int, int]:
-    """(busy, total) jiffies over all CPUs, to say how busy the machine was during a window."""
-    f = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
-    v = [int(x) for x in f]
-    idle = v[3] + (v[4] if len(v) > 4 else 0)  # idle + iowait
-    return sum(v) - idle, sum(v)
+def machine_cpu(before: CpuTimes | None, after: CpuTimes | None) -> dict[str, float | None]:
+    """How busy the machine was during a window, and how much of it the host stole (a VM)."""
+    if before is None or after is None:
+        return {"machine_cpu_busy": None, "machine_cpu_steal": None}
+    busy, steal = busy_share(before, after), steal_share(before, after)
+    return {
+        "machine_cpu_busy": None if busy is None else round(busy, 3),
+        "machine_cpu_steal": None if steal is None else round(steal, 3),
+    }
+
+
+def _pct(share: float | None) -> str:
+    return "unknown" if share is None else f"{100 * share:.0f} %"
 
 
 # ----------------------------------------------------------------------------- processes
@@ -202,7 +210,7 @@ def _window(cell: CellProcess, warmup_s: float, seconds: float, tick: Any = None
     """Measure ``seconds`` after ``warmup_s``; ``tick()`` runs every 0.5 s in between."""
     time.sleep(warmup_s)
     s0 = cell.request("stats")
-    j0 = _cpu_jiffies()
+    cpu0 = CpuTimes.now()
     t0 = time.monotonic_ns()
     while (time.monotonic_ns() - t0) / 1e9 < seconds:
         time.sleep(0.5)
@@ -210,10 +218,9 @@ def _window(cell: CellProcess, warmup_s: float, seconds: float, tick: Any = None
             tick()
     t1 = time.monotonic_ns()
     s1 = cell.request("stats")  # counts first; the big latency list after the window is closed
-    j1 = _cpu_jiffies()
+    cpu1 = CpuTimes.now()
     n0, n1 = s0["latency_us"]["n"], s1["latency_us"]["n"]
     lat = cell.request("latencies")["latencies_us"][n0:n1]
-    busy, total = j1[0] - j0[0], j1[1] - j0[1]
     return {
         "seconds": round((t1 - t0) / 1e9, 1),
         "cycles": s1["cycles"] - s0["cycles"],
@@ -223,7 +230,7 @@ def _window(cell: CellProcess, warmup_s: float, seconds: float, tick: Any = None
         "rsi_timeouts": s1["rsi_timeouts"] - s0["rsi_timeouts"],
         "max_consecutive_misses": s1["max_consecutive_misses"],  # since the emulator started
         "latency_us": latency_summary(lat),
-        "machine_cpu_busy": round(busy / total, 3) if total else None,
+        **machine_cpu(cpu0, cpu1),
         "t_mono_ns": (t0, t1),
     }
 
@@ -401,7 +408,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"load: {info['load'] or 'none added'}; loadavg before {info['loadavg_before']}")
     print(format_table(results))
     for name, r in results.items():
-        extra = f"machine CPU busy {100 * (r['machine_cpu_busy'] or 0):.0f} %"
+        extra = f"machine CPU busy {_pct(r['machine_cpu_busy'])}, stolen {_pct(r['machine_cpu_steal'])}"
         if name == "daemon":
             pr = r["processing_us"]
             extra += (

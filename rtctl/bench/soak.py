@@ -33,16 +33,17 @@ import numpy as np
 from rtctl.bench.cycle import (
     FIFO_ROBOT,
     FIFO_SENSOR,
-    _cpu_jiffies,
     _fifo,
     latency_summary,
     machine,
+    machine_cpu,
     new_alarms,
     stress,
 )
 from rtctl.examples import thesis_cut_path
 from rtctl.path import save_path
 from rtctl.recording import read_header
+from rtctl.testing.host import CpuTimes
 from rtctl.testing.procs import CellProcess, DaemonProcess, free_port, temp_workdir
 
 CYCLE_MS = 4
@@ -144,7 +145,7 @@ def soak(work: Path, args: argparse.Namespace) -> dict[str, Any]:
         op = Operator(daemon)
         time.sleep(args.warmup_s)
         s0 = cell.request("stats")
-        j0 = _cpu_jiffies()
+        cpu0 = CpuTimes.now()
         t0 = time.monotonic()
         rss_t: list[float] = []
         rss: list[int] = []
@@ -162,7 +163,7 @@ def soak(work: Path, args: argparse.Namespace) -> dict[str, Any]:
             op.tick()
             time.sleep(0.5)
         t1 = time.monotonic()
-        j1 = _cpu_jiffies()
+        cpu1 = CpuTimes.now()
         s1 = cell.request("stats")
         # Latencies after the window is closed: fetching the long list disturbs the emulator.
         lat = cell.request("latencies")["latencies_us"]
@@ -178,7 +179,6 @@ def soak(work: Path, args: argparse.Namespace) -> dict[str, Any]:
     slices = [latency_summary(c.tolist()) for c in np.array_split(np.asarray(win), n_slices)] if win else []
     after = [i for i, t in enumerate(rss_t) if t >= window_s / n_slices] or list(range(len(rss_t)))
     slope = slope_per_min([rss_t[i] for i in after], [rss[i] for i in after])
-    busy, total = j1[0] - j0[0], j1[1] - j0[1]
     # Sent to a listening daemon: after its first in-time reply, and the start-up packets it did
     # answer, late (sent before it listened are the rest of the unanswered ones).
     listened = robot["cycles"] - robot["unanswered_before_connect"] + robot["replied_late_before_connect"]
@@ -191,7 +191,7 @@ def soak(work: Path, args: argparse.Namespace) -> dict[str, Any]:
         "max_consecutive_misses": s1["max_consecutive_misses"],
         "latency_us": latency_summary(win),
         "latency_us_by_slice": slices,
-        "machine_cpu_busy": round(busy / total, 3) if total else None,
+        **machine_cpu(cpu0, cpu1),
         "rss_kb": {
             "first": rss[0],
             "last": rss[-1],
@@ -258,7 +258,8 @@ def format_report(info: dict[str, Any], r: dict[str, Any]) -> str:
         f"answered late), daemon received {c['daemon_received']}, recorded {c['recorded']}",
         f"  lost before the daemon {c['lost_before_daemon']}, lost before disk {c['lost_before_disk']}, "
         f"IPOC holes {c['recording_ipoc_holes']}",
-        f"  operator: {r['operator']}  alarms: {r['alarms'] or 'none'}  CPU busy {r['machine_cpu_busy']}",
+        f"  operator: {r['operator']}  alarms: {r['alarms'] or 'none'}  CPU busy {r['machine_cpu_busy']}, "
+        f"stolen {r['machine_cpu_steal']}",
     ]
     return "\n".join(lines)
 

@@ -4,10 +4,10 @@ The robot is the clock: its packets come every ``rsi.cycle_ms`` and their IPOC a
 much.  After each reply the preparer estimates when the next packet is due (the phase, smoothed
 over the arrivals) and, ``rsi.prepare_lead_ms`` before that, has the controller compute the reply
 for it (:meth:`Controller.prepare`) and formats it with the expected IPOC.  When the packet
-comes, the link (drivers/rsi.py) has parsed and checked it; :meth:`ReplyPreparer.take` checks
-that the prepared reply still fits it and hands over the bytes, which go out at once.  The
-bookkeeping the packet brings (its Delay, RSol and joint angles, the recording row) runs right
-after the send (:meth:`committed`).
+comes, the link (drivers/rsi.py) has checked its whole shape but read only its IPOC and Delay;
+:meth:`ReplyPreparer.take` checks that the prepared reply still fits those and hands over the
+bytes, which go out at once.  The packet's numbers are read after the send, and the bookkeeping
+they bring (RSol and joint angles, the recording row) runs then (:meth:`committed`).
 
 A prepared reply is not used, and the packet's reply is computed on arrival as before, when
 (the kinds counted in ``counts`` and written in the recording's ``reply`` column):

@@ -15,23 +15,25 @@ PROC_STAT = Path("/proc/stat")
 
 @dataclass(frozen=True)
 class CpuTimes:
-    """The machine's CPU time in clock ticks: all of it (user to steal) and the stolen part."""
+    """The machine's CPU time in clock ticks: all of it (user to steal), the idle part (idle and
+    iowait) and the stolen part.  Guest time is left out: the kernel counts it in user already."""
 
     total: int
     steal: int
+    idle: int = 0
 
     @classmethod
     def parse(cls, proc_stat: str) -> CpuTimes:
         """From the text of ``/proc/stat``: its first line, the sum over all CPUs.
 
         >>> CpuTimes.parse("cpu  100 0 50 800 10 0 0 40 0 0\\ncpu0 1 2 3\\n")
-        CpuTimes(total=1000, steal=40)
+        CpuTimes(total=1000, steal=40, idle=810)
         """
         first = proc_stat.splitlines()[0].split()
         if not first or first[0] != "cpu" or len(first) < 9:
             raise ValueError(f"/proc/stat: first line is not the cpu total: {proc_stat[:80]!r}")
         ticks = [int(x) for x in first[1:9]]  # user nice system idle iowait irq softirq steal
-        return cls(total=sum(ticks), steal=ticks[7])
+        return cls(total=sum(ticks), steal=ticks[7], idle=ticks[3] + ticks[4])
 
     @classmethod
     def now(cls) -> CpuTimes | None:
@@ -42,11 +44,24 @@ class CpuTimes:
             return None
 
 
+def _share(before: CpuTimes, after: CpuTimes, part: int) -> float | None:
+    dt = after.total - before.total
+    return None if dt <= 0 else part / dt
+
+
+def busy_share(before: CpuTimes, after: CpuTimes) -> float | None:
+    """The share of the machine's CPU time not idle between two readings: ours and stolen.
+
+    >>> busy_share(CpuTimes(1000, 40, 800), CpuTimes(1200, 90, 900))
+    0.5
+    """
+    return _share(before, after, (after.total - after.idle) - (before.total - before.idle))
+
+
 def steal_share(before: CpuTimes, after: CpuTimes) -> float | None:
     """The share of the machine's CPU time stolen between two readings (None: no time passed).
 
     >>> steal_share(CpuTimes(1000, 40), CpuTimes(1200, 90))
     0.25
     """
-    dt = after.total - before.total
-    return None if dt <= 0 else (after.steal - before.steal) / dt
+    return _share(before, after, after.steal - before.steal)

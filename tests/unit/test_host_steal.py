@@ -38,3 +38,13 @@ def test_the_machine_now_reads_a_total_that_only_grows() -> None:
     b = CpuTimes.now()
     assert a is not None and b is not None  # Linux: the suite runs there
     assert b.total >= a.total and 0 <= b.steal <= b.total
+
+
+def test_the_benchmarks_report_busy_and_stolen_shares_from_the_same_readings() -> None:
+    from rtctl.bench.cycle import machine_cpu
+
+    # 200 ticks pass: 100 idle, 50 of the busy 100 stolen
+    before = CpuTimes.parse("cpu  100 0 50 800 10 0 0 40 0 0\n")
+    after = CpuTimes.parse("cpu  130 0 70 880 30 0 0 90 0 0\n")
+    assert machine_cpu(before, after) == {"machine_cpu_busy": 0.5, "machine_cpu_steal": 0.25}
+    assert machine_cpu(None, after) == {"machine_cpu_busy": None, "machine_cpu_steal": None}
