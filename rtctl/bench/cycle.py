@@ -283,7 +283,7 @@ def bench_daemon(work: Path, args: argparse.Namespace, bound_s: float) -> dict[s
         )
         if args.loop == "uvloop":
             _as_uvloop(daemon)
-        _fifo(daemon, FIFO_SENSOR if args.fifo else None)
+        _fifo(daemon, target_priority(args))
         stack.enter_context(daemon)
         deadline = time.monotonic() + 60.0  # a busy machine can keep the tracker stale for a while
         while (st := daemon.api("status"))["state"] != "running":
@@ -325,11 +325,26 @@ def bench_daemon(work: Path, args: argparse.Namespace, bound_s: float) -> dict[s
 
 def bench_echo(work: Path, args: argparse.Namespace, bound_s: float) -> dict[str, Any]:
     port = free_port(kind=2)
-    with (
-        EchoProcess(work, port, args.loop, bound_s),
-        CellProcess(work, port, tracker=False, max_seconds=bound_s) as cell,
-    ):
+    echo, cell = echo_target(work, port, args, bound_s)
+    with echo, cell:
         return _window(cell, args.warmup_s, args.seconds)
+
+
+def target_priority(args: argparse.Namespace) -> int | None:
+    """The SCHED_FIFO priority of the measured target, daemon or echo alike: the two are only
+    compared fairly when both run as the unit runs the daemon."""
+    return FIFO_SENSOR if args.fifo else None
+
+
+def echo_target(
+    work: Path, port: int, args: argparse.Namespace, bound_s: float
+) -> tuple[EchoProcess, CellProcess]:
+    """The bare echo and its robot emulator, scheduled as the daemon and its robot are."""
+    echo = EchoProcess(work, port, args.loop, bound_s)
+    _fifo(echo, target_priority(args))
+    cell = CellProcess(work, port, tracker=False, max_seconds=bound_s)
+    _fifo(cell, FIFO_ROBOT if args.fifo else None)
+    return echo, cell
 
 
 # ----------------------------------------------------------------------------- CLI
