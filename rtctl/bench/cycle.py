@@ -41,6 +41,7 @@ import numpy as np
 from rtctl.examples import thesis_cut_path
 from rtctl.path import save_path
 from rtctl.recording import read_header
+from rtctl.runtime.rt import RtConfig
 from rtctl.testing.host import CpuTimes, busy_share, steal_share
 from rtctl.testing.procs import CellProcess, DaemonProcess, _Proc, free_port, temp_workdir
 
@@ -277,7 +278,10 @@ def bench_daemon(work: Path, args: argparse.Namespace, bound_s: float) -> dict[s
         _fifo(cell, FIFO_ROBOT if args.fifo else None)
         stack.enter_context(cell)
         lead = args.prepare_lead_ms
-        config = {"rsi": {"prepare_lead_ms": lead}} if lead is not None else None
+        config: dict[str, Any] = {"rt": {"hold_cpu_awake": args.cpu_awake == "held"}}
+        config["rsi"] = {"rehearse": args.rehearse == "on"}
+        if lead is not None:
+            config["rsi"]["prepare_lead_ms"] = lead
         daemon = DaemonProcess(
             work, port, cell.tracker_port, "--path", str(args.path), max_seconds=bound_s, config=config
         )
@@ -341,6 +345,8 @@ def echo_target(
 ) -> tuple[EchoProcess, CellProcess]:
     """The bare echo and its robot emulator, scheduled as the daemon and its robot are."""
     echo = EchoProcess(work, port, args.loop, bound_s)
+    if args.cpu_awake == "held":  # as the daemon holds them (rt.hold_cpu_awake, the default)
+        echo.argv += ["--cpu-wakeup-latency-us", str(RtConfig().cpu_wakeup_latency_us)]
     _fifo(echo, target_priority(args))
     cell = CellProcess(work, port, tracker=False, max_seconds=bound_s)
     _fifo(cell, FIFO_ROBOT if args.fifo else None)
@@ -371,6 +377,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="the daemon's rsi.prepare_lead_ms (reply first; 0: on arrival; default: the config's, 1.0)",
     )
+    parser.add_argument(
+        "--cpu-awake",
+        choices=("held", "free"),
+        default="held",
+        help="held: both targets hold the CPUs awake as the daemon does by default (rt.hold_cpu_awake); "
+        "free: neither does",
+    )
+    parser.add_argument(
+        "--rehearse", choices=("on", "off"), default="on", help="the daemon's rsi.rehearse (default on)"
+    )
     parser.add_argument("--targets", choices=("both", "daemon", "echo"), default="both")
     parser.add_argument("--path", type=Path, help="path the daemon runs in a loop (default: thesis cut)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
@@ -393,6 +409,7 @@ def run(args: argparse.Namespace) -> int:
         "load": "stress-ng --cpu 1" if args.load else None,
         "loop": args.loop,
         "sched": f"SCHED_FIFO {FIFO_SENSOR} (robot {FIFO_ROBOT})" if args.fifo else "SCHED_OTHER",
+        "cpu_awake": args.cpu_awake,
         "command": "rtctl bench cycle "
         + " ".join(sys.argv[3:] if sys.argv[1:3] == ["bench", "cycle"] else []),
     }
@@ -418,7 +435,7 @@ def run(args: argparse.Namespace) -> int:
     m = info["machine"]
     print(
         f"{m['nproc']} × {m['cpu']}, kernel {m['kernel']}, Python {m['python']}, loop {args.loop}, "
-        f"{info['sched']}"
+        f"{info['sched']}, " + ("CPUs held awake" if info["cpu_awake"] == "held" else "CPUs free to sleep")
     )
     print(f"load: {info['load'] or 'none added'}; loadavg before {info['loadavg_before']}")
     print(format_table(results))

@@ -20,6 +20,8 @@ import sys
 from pathlib import Path
 from typing import cast
 
+from rtctl.runtime.rt import CpuWakeupHold, RtConfig
+
 # Preformatted like the daemon's ReplyBuilder, so the reply is the same size on the wire.
 _REPLY_HEAD = (
     b'<Sen Type="ImFree"><RKorr X="0.00000" Y="0.00000" Z="0.00000" '
@@ -88,13 +90,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-seconds", type=float, default=600.0, help="exit by itself after this long")
     p.add_argument("--loop", choices=("asyncio", "uvloop"), default="asyncio")
     p.add_argument("--ready-file", type=Path, help="write {'port': …} here once listening")
+    p.add_argument(
+        "--cpu-wakeup-latency-us",
+        type=int,
+        help="hold the CPUs at this wake-up latency while serving, as the daemon's rt.hold_cpu_awake does",
+    )
     args = p.parse_args(argv)
     coro = serve(args.host, args.port, args.max_seconds, args.ready_file)
-    if args.loop == "uvloop":
-        import uvloop
+    us = args.cpu_wakeup_latency_us
+    with CpuWakeupHold(RtConfig(hold_cpu_awake=us is not None, cpu_wakeup_latency_us=us or 0)):
+        if args.loop == "uvloop":
+            import uvloop
 
-        return uvloop.run(coro)
-    return asyncio.run(coro)
+            return uvloop.run(coro)
+        return asyncio.run(coro)
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ from rtctl.runtime.control import Controller
 from rtctl.runtime.devices import make_spindle, make_tracker
 from rtctl.runtime.prepared import ReplyPreparer, reply_counts
 from rtctl.runtime.recorder import Recorder
+from rtctl.runtime.rt import CpuWakeupHold
 from rtctl.runtime.rt import apply as apply_rt
 from rtctl.runtime.safety import State
 from rtctl.runtime.sdnotify import Notifier, Watchdog
@@ -312,6 +313,7 @@ class Daemon:
             # which must not fall between a robot packet and its answer (rtctl/runtime/rt.py; a refusal is
             # one clear log line and the daemon carries on).
             apply_rt(cfg.rt)
+            stack.enter_context(CpuWakeupHold(cfg.rt))  # until the daemon stops
             r = cfg.rsi
             builder = builder_for(
                 r.sentype, r.correction, r.cartesian_element, r.joint_element, r.with_stop, r.digital_out
@@ -334,6 +336,8 @@ class Daemon:
                 self.link.handler = self.preparer.compute
                 self.link.prepared = self.preparer
                 self.link.after_reply = self.preparer.after_reply
+                if r.rehearse:
+                    self.preparer.rehearse = self.link.rehearse
             elif ctl.estimator is not None:
                 self.link.after_reply = ctl.after_reply
             await stack.enter_async_context(ApiServer(self.socket_path, self.handle, cfg.api.mode))

@@ -92,6 +92,7 @@ class ReplyPreparer:
         self._not_prepared = "first"  # why there is no prepared reply, for the next packet
         self._kind = "first"  # why this packet's reply is computed on arrival (compute())
         self._pending: Prepared | None = None  # taken, to be committed once sent
+        self.rehearse: Callable[[], None] | None = None  # the link's, run once a reply is ready
 
     # ----- the link's side (drivers/rsi.py, PreparedReplies) -----
 
@@ -191,3 +192,5 @@ class ReplyPreparer:
             return
         self._prepared = p
         self._reply = self.builder.build(ipoc, p.out)
+        if self.rehearse is not None:
+            self.rehearse()

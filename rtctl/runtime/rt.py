@@ -1,4 +1,5 @@
-"""Real-time settings applied at start: SCHED_FIFO, CPU affinity, locked memory, a frozen GC.
+"""Real-time settings applied at start: SCHED_FIFO, CPU affinity, locked memory, a frozen GC, and
+for the daemon's lifetime the CPUs held out of slow idle states (:class:`CpuWakeupHold`).
 
 Each step returns an :class:`RtResult` instead of raising: a workstation, a container or a unit
 without ``LimitRTPRIO``/``LimitMEMLOCK`` refuses some of them (EPERM), and the daemon must still run
@@ -14,8 +15,12 @@ import errno
 import gc
 import logging
 import os
+import struct
 from collections.abc import Iterable
 from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Self
 
 from rtctl.errors import ConfigError
 
@@ -23,6 +28,8 @@ log = logging.getLogger(__name__)
 
 MCL_CURRENT = 1  # <sys/mman.h> on Linux
 MCL_FUTURE = 2
+# The kernel's PM QoS request for the CPUs' wake-up latency: a limit holds while the file stays open.
+CPU_DMA_LATENCY = Path("/dev/cpu_dma_latency")
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,17 +41,26 @@ class RtConfig:
     cpus: tuple[int, ...] = ()  # () = leave the affinity alone; on the cell e.g. (3,) = the isolated core
     lock_memory: bool = True
     gc_freeze: bool = True
+    # Keep the CPUs out of idle states slower to leave than this while the daemon runs (PM QoS, as
+    # cyclictest does).  The robot's packet finds the CPU awake, and on a VM the vCPU is not given
+    # back to the host between packets, so the hot path does not run from cold caches.
+    hold_cpu_awake: bool = True
+    cpu_wakeup_latency_us: int = 0
 
     def validate(self) -> None:
         if not 1 <= self.priority <= 99:
             raise ConfigError(f"rt.priority must be 1..99 (got {self.priority})")
+        if not 0 <= self.cpu_wakeup_latency_us <= 1_000_000:
+            raise ConfigError(
+                f"rt.cpu_wakeup_latency_us must be 0..1000000 µs (got {self.cpu_wakeup_latency_us})"
+            )
         if any(c < 0 for c in self.cpus):
             raise ConfigError(f"rt.cpus must be CPU numbers >= 0 (got {self.cpus})")
 
 
 @dataclass(frozen=True, slots=True)
 class RtResult:
-    name: str  # "sched_fifo", "affinity", "mlockall", "gc_freeze"
+    name: str  # "sched_fifo", "affinity", "mlockall", "gc_freeze", "cpu_awake"
     ok: bool
     detail: str
 
@@ -126,3 +142,51 @@ def apply(config: RtConfig) -> list[RtResult]:
         if r.ok:
             log.info("real-time: %s: %s", r.name, r.detail)
     return results
+
+
+class CpuWakeupHold:
+    """``with CpuWakeupHold(config):`` keeps the CPUs' wake-up latency at most
+    ``rt.cpu_wakeup_latency_us`` (0: the idle loop polls instead of halting) until the block ends.
+
+    The kernel keeps a PM QoS request for as long as its file is open, and drops it when the file
+    is closed, also when the process dies.  Where the file cannot be opened (not root, or the
+    shipped unit's PrivateDevices=), the hold is refused with one line and the daemon runs on.
+    """
+
+    def __init__(self, config: RtConfig, device: Path = CPU_DMA_LATENCY) -> None:
+        self.config = config
+        self.device = device
+        self.result: RtResult | None = None
+        self._fd: int | None = None
+
+    def __enter__(self) -> Self:
+        us = self.config.cpu_wakeup_latency_us
+        if not self.config.hold_cpu_awake:
+            return self
+        try:
+            fd = os.open(self.device, os.O_WRONLY | os.O_CLOEXEC)
+            try:
+                os.write(fd, struct.pack("=i", us))  # the kernel's ABI: a native 32-bit integer
+            except OSError:
+                os.close(fd)
+                raise
+        except OSError as exc:
+            self.result = _refused(
+                "cpu_awake",
+                f"a wake-up latency of at most {us} µs ({self.device})",
+                exc,
+                "the CPU may sleep between packets and answer the next one from cold caches",
+                "run as root, or hold it outside (tuned's latency-performance profile)",
+            )
+            return self
+        self._fd = fd
+        self.result = RtResult("cpu_awake", True, f"wake-up latency at most {us} µs ({self.device})")
+        log.info("real-time: %s: %s", self.result.name, self.result.detail)
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # the kernel drops the request
+            self._fd = None

@@ -99,19 +99,21 @@ def test_new_alarms_from_the_daemons_sliding_window() -> None:
     assert new_alarms([], [a, b]) == [a, b]
 
 
-@pytest.mark.parametrize("fifo", [True, False])
-def test_the_echo_floor_runs_under_the_daemons_scheduling(fifo: bool, tmp_path: Any) -> None:
+@pytest.mark.parametrize(("fifo", "awake"), [(True, "held"), (False, "free")])
+def test_the_echo_floor_runs_under_the_daemons_scheduling(fifo: bool, awake: str, tmp_path: Any) -> None:
     # The echo is the floor the daemon is judged against: under --fifo it must run SCHED_FIFO at
     # the daemon's priority, or the daemon is compared with a handicapped floor (it once was).
     import argparse
 
     from rtctl.bench.cycle import FIFO_ROBOT, FIFO_SENSOR, echo_target, target_priority
 
-    args = argparse.Namespace(fifo=fifo, loop="asyncio")
+    args = argparse.Namespace(fifo=fifo, loop="asyncio", cpu_awake=awake)
     echo, cell = echo_target(tmp_path, 49999, args, 10.0)
     assert target_priority(args) == (FIFO_SENSOR if fifo else None)
     if fifo:
         assert echo.argv[:3] == ["chrt", "-f", str(FIFO_SENSOR)]
         assert cell.argv[:3] == ["chrt", "-f", str(FIFO_ROBOT)]
+        assert echo.argv[-2:] == ["--cpu-wakeup-latency-us", "0"]  # as the daemon's default holds them
     else:
         assert "chrt" not in echo.argv and "chrt" not in cell.argv
+        assert "--cpu-wakeup-latency-us" not in echo.argv

@@ -138,3 +138,36 @@ async def test_a_flood_without_ipoc_logs_one_line_a_second(
     now_s[0] += 1.0  # a second later the flood is reported again
     link._on_datagram(b"garbage", ("127.0.0.1", 50000))
     assert len(caplog.records) == 2
+
+
+async def test_the_rehearsal_runs_the_check_on_the_last_good_packet_and_changes_nothing(
+    link: RsiLink, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import dataclasses
+
+    from rtctl.drivers import rsi
+    from rtctl.sim.krc4 import Krc4Config, Krc4Emulator
+    from rtctl.sim.world import World
+
+    checked: list[bytes] = []
+    real = rsi.fast_head
+
+    def spy(data: bytes) -> object:
+        checked.append(data)
+        return real(data)
+
+    monkeypatch.setattr(rsi, "fast_head", spy)
+    link.rehearse()
+    assert checked == []  # nothing received yet: nothing to rehearse on
+    robot = Krc4Emulator(Krc4Config(), World())
+    good, bad = robot._packet(4711), robot._packet(2**63)  # the robot's own shape; IPOC out of range
+    link.max_datagram_bytes = 2048
+    s = sender("127.0.0.1")
+    assert await exchange(s, link.bound_port, good) is not None
+    await exchange(s, link.bound_port, bad, timeout_s=0.2)
+    assert link.counters.malformed == 1
+    before = dataclasses.asdict(link.counters)
+    checked.clear()
+    link.rehearse()
+    assert checked == [good]  # the last packet the check accepted, not the refused one
+    assert dataclasses.asdict(link.counters) == before

@@ -271,3 +271,22 @@ def test_the_phase_follows_the_robot_and_ignores_jitter() -> None:
     est = rig.prep._t_est_ns
     assert est is not None and abs(est - rig.t_ns[0]) < 40_000  # the grid, within 40 µs
     assert set(rig.kinds[1:]) == {"prepared"}  # jitter inside the lead costs no preparation
+
+
+def test_each_prepared_reply_is_followed_by_one_rehearsal_and_none_where_nothing_is_prepared() -> None:
+    rig = Rig()
+    rehearsals: list[int] = []
+    rig.prep.rehearse = lambda: rehearsals.append(rig.ipoc)
+    rig.into_the_cut()
+    rehearsals.clear()
+    for _ in range(50):
+        rig.step()
+    assert rig.kinds[-50:] == ["prepared"] * 50
+    # one for each packet, run by its preparation before it arrived (the rig names the cycle first)
+    assert rehearsals == [rig.ipoc - 4 * k for k in range(49, -1, -1)]
+
+    joint = Rig(correction="joint")
+    joint.prep.rehearse = lambda: rehearsals.append(-1)
+    for _ in range(5):
+        joint.step()
+    assert -1 not in rehearsals  # joint replies are computed on arrival: nothing to rehearse for

@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import ctypes
 import json
+import logging
 import os
 import resource
+import struct
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -94,3 +97,52 @@ def test_bad_affinity_degrades_instead_of_raising() -> None:
 def test_config_validation() -> None:
     with pytest.raises(ConfigError, match=r"rt\.priority"):
         RtConfig(priority=0).validate()
+
+
+def _cpu_latency_now_us() -> int:
+    from rtctl.runtime.rt import CPU_DMA_LATENCY
+
+    with CPU_DMA_LATENCY.open("rb") as f:  # the kernel's aggregate of every request held now
+        (us,) = struct.unpack("=i", f.read(4))
+    return int(us)
+
+
+def test_the_cpu_wakeup_limit_holds_while_the_daemon_runs_and_is_dropped_after() -> None:
+    from rtctl.runtime.rt import CPU_DMA_LATENCY, CpuWakeupHold
+
+    if not os.access(CPU_DMA_LATENCY, os.R_OK | os.W_OK):
+        pytest.skip(f"needs root to open {CPU_DMA_LATENCY} (the refusal has its own test below)")
+    before = _cpu_latency_now_us()
+    assert before > 3, f"another process holds the CPUs at {before} µs already; cannot tell ours apart"
+    with CpuWakeupHold(RtConfig(cpu_wakeup_latency_us=3)) as hold:
+        assert hold.result is not None and hold.result.ok
+        assert _cpu_latency_now_us() == 3
+    assert _cpu_latency_now_us() == before
+
+
+def test_the_cpu_wakeup_limit_is_refused_with_one_line_and_the_daemon_runs_on(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    from rtctl.runtime.rt import CpuWakeupHold
+
+    missing = tmp_path / "cpu_dma_latency"
+    with caplog.at_level(logging.WARNING), CpuWakeupHold(RtConfig(), device=missing) as hold:
+        assert hold.result is not None and not hold.result.ok
+        assert hold.result.detail.startswith("ENOENT")
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and str(missing) in warnings[0] and "at most 0 µs" in warnings[0]
+
+
+def test_the_cpu_wakeup_limit_can_be_switched_off(tmp_path: Path) -> None:
+    from rtctl.runtime.rt import CpuWakeupHold
+
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    with CpuWakeupHold(RtConfig(hold_cpu_awake=False), device=device) as hold:
+        assert hold.result is None
+    assert device.read_bytes() == b""  # not opened, nothing written
+
+
+def test_the_cpu_wakeup_limit_is_validated() -> None:
+    with pytest.raises(ConfigError, match=r"rt\.cpu_wakeup_latency_us must be 0\.\.1000000 µs \(got -1\)"):
+        RtConfig(cpu_wakeup_latency_us=-1).validate()
