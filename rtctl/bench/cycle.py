@@ -162,8 +162,10 @@ class EchoProcess(_Proc):
 
     def __init__(self, workdir: Path, port: int, loop: str, max_seconds: float) -> None:
         self.ready = workdir / f"echo-ready-{port}.json"
+        self.stamps = workdir / f"echo-stamps-{port}.json"
         argv = [sys.executable, "-m", "rtctl.bench.echo", "--port", str(port), "--loop", loop]
         argv += ["--max-seconds", str(max_seconds), "--ready-file", str(self.ready)]
+        argv += ["--stamps-file", str(self.stamps)]
         super().__init__(argv, workdir / f"echo-{port}.log")
 
     def __enter__(self) -> EchoProcess:
@@ -331,7 +333,17 @@ def bench_echo(work: Path, args: argparse.Namespace, bound_s: float) -> dict[str
     port = free_port(kind=2)
     echo, cell = echo_target(work, port, args, bound_s)
     with echo, cell:
-        return _window(cell, args.warmup_s, args.seconds)
+        out = _window(cell, args.warmup_s, args.seconds)
+    return out | {"processing_us": echo_processing(echo.stamps, *out["t_mono_ns"])}
+
+
+def echo_processing(stamps_file: Path, t0_ns: int, t1_ns: int) -> dict[str, float]:
+    """The echo's own rx → sendto for the replies of the window, as the daemon's is measured."""
+    try:
+        stamps = json.loads(stamps_file.read_text())["stamps_ns"]
+    except (OSError, ValueError, KeyError) as exc:
+        raise RuntimeError(f"the echo left no stamps in {stamps_file}: {exc}") from exc
+    return latency_summary([(tx - rx) / 1000.0 for rx, tx in stamps if t0_ns <= rx < t1_ns])
 
 
 def target_priority(args: argparse.Namespace) -> int | None:
@@ -441,6 +453,9 @@ def run(args: argparse.Namespace) -> int:
     print(format_table(results))
     for name, r in results.items():
         extra = f"machine CPU busy {_pct(r['machine_cpu_busy'])}, stolen {_pct(r['machine_cpu_steal'])}"
+        if name == "echo":
+            pr = r["processing_us"]
+            extra += f"; in-echo rx→sendto p50 {pr['p50']:.0f} µs p99.9 {pr['p99.9']:.0f} µs"
         if name == "daemon":
             pr = r["processing_us"]
             extra += (

@@ -17,6 +17,7 @@ import asyncio
 import json
 import signal
 import sys
+import time
 from pathlib import Path
 from typing import cast
 
@@ -50,24 +51,38 @@ def reply_for(data: bytes) -> bytes | None:
 
 
 class EchoProtocol(asyncio.DatagramProtocol):
-    def __init__(self) -> None:
+    def __init__(self, max_stamps: int = 0) -> None:
         self.transport: asyncio.DatagramTransport | None = None
         self.answered = 0
+        # (rx, after sendto) per reply, CLOCK_MONOTONIC ns, as the daemon stamps its own (t_rx_ns,
+        # t_tx_ns): the floor for the daemon's in-process figure, measured the same way.
+        self.stamps: list[tuple[int, int]] = []
+        self.max_stamps = max_stamps
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         # Not an isinstance check: asyncio's selector transport is not a DatagramTransport subclass.
         self.transport = cast(asyncio.DatagramTransport, transport)
 
     def datagram_received(self, data: bytes, addr: tuple[str | object, ...]) -> None:
+        t_rx = time.monotonic_ns()
         reply = reply_for(data)
         if reply is not None and self.transport is not None:
             self.transport.sendto(reply, addr)
+            t_tx = time.monotonic_ns()
             self.answered += 1
+            if len(self.stamps) < self.max_stamps:
+                self.stamps.append((t_rx, t_tx))
 
 
-async def serve(host: str, port: int, max_seconds: float, ready_file: Path | None) -> int:
+async def serve(
+    host: str, port: int, max_seconds: float, ready_file: Path | None, stamps_file: Path | None = None
+) -> int:
     loop = asyncio.get_running_loop()
-    transport, proto = await loop.create_datagram_endpoint(EchoProtocol, local_addr=(host, port))
+    # At most one stamp per 4 ms cycle of the run (the run is bounded by max_seconds).
+    max_stamps = int(max_seconds * 250) + 1 if stamps_file is not None else 0
+    transport, proto = await loop.create_datagram_endpoint(
+        lambda: EchoProtocol(max_stamps), local_addr=(host, port)
+    )
     stop = asyncio.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, stop.set)
@@ -79,6 +94,8 @@ async def serve(host: str, port: int, max_seconds: float, ready_file: Path | Non
         pass  # every run is bounded
     finally:
         transport.close()
+    if stamps_file is not None:
+        stamps_file.write_text(json.dumps({"answered": proto.answered, "stamps_ns": proto.stamps}))
     print(f"echo: answered {proto.answered} datagrams", file=sys.stderr)
     return 0
 
@@ -90,13 +107,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-seconds", type=float, default=600.0, help="exit by itself after this long")
     p.add_argument("--loop", choices=("asyncio", "uvloop"), default="asyncio")
     p.add_argument("--ready-file", type=Path, help="write {'port': …} here once listening")
+    p.add_argument("--stamps-file", type=Path, help="write each reply's (rx, after sendto) ns here at exit")
     p.add_argument(
         "--cpu-wakeup-latency-us",
         type=int,
         help="hold the CPUs at this wake-up latency while serving, as the daemon's rt.hold_cpu_awake does",
     )
     args = p.parse_args(argv)
-    coro = serve(args.host, args.port, args.max_seconds, args.ready_file)
+    coro = serve(args.host, args.port, args.max_seconds, args.ready_file, args.stamps_file)
     us = args.cpu_wakeup_latency_us
     with CpuWakeupHold(RtConfig(hold_cpu_awake=us is not None, cpu_wakeup_latency_us=us or 0)):
         if args.loop == "uvloop":

@@ -117,3 +117,37 @@ def test_the_echo_floor_runs_under_the_daemons_scheduling(fifo: bool, awake: str
     else:
         assert "chrt" not in echo.argv and "chrt" not in cell.argv
         assert "--cpu-wakeup-latency-us" not in echo.argv
+
+
+async def test_the_echo_stamps_its_own_processing_and_the_bench_reads_the_window(tmp_path: Any) -> None:
+    import json
+    import time
+
+    from rtctl.bench.cycle import echo_processing
+
+    loop = asyncio.get_running_loop()
+    transport, proto = await loop.create_datagram_endpoint(
+        lambda: EchoProtocol(max_stamps=2), local_addr=("127.0.0.1", 0)
+    )
+    port = transport.get_extra_info("sockname")[1]
+    robot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    robot.setblocking(False)
+    t0 = time.monotonic_ns()
+    try:
+        robot.bind(("127.0.0.1", 0))
+        for ipoc in (4711, 4715, 4719):
+            robot.sendto(robot_packet(ipoc), ("127.0.0.1", port))
+            await asyncio.wait_for(loop.sock_recv(robot, 4096), 2.0)
+    finally:
+        robot.close()
+        transport.close()
+    t1 = time.monotonic_ns()
+    assert proto.answered == 3 and len(proto.stamps) == 2  # bounded
+    assert all(t0 <= rx < tx <= t1 for rx, tx in proto.stamps)
+    f = tmp_path / "stamps.json"
+    f.write_text(json.dumps({"answered": 3, "stamps_ns": [*proto.stamps, [t1 + 10, t1 + 20]]}))
+    summary = echo_processing(f, t0, t1 + 1)  # the stamp after the window is left out
+    assert summary["n"] == 2
+    assert summary["max"] == max(tx - rx for rx, tx in proto.stamps) / 1000.0
+    with pytest.raises(RuntimeError, match="left no stamps"):
+        echo_processing(tmp_path / "missing.json", t0, t1)
