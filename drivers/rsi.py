@@ -112,7 +112,7 @@ class RsiLink:
         self.prepared: PreparedReplies | None = None
         self.counters = LinkCounters()
         self._transport: asyncio.DatagramTransport | None = None
-        self._last_datagram = b""  # the robot's last packet of the fast shape, for rehearse()
+        self._rehearsal = b""  # a packet of the robot's, of the fast shape, for rehearse()
         self._last_log_s: dict[str, float] = {}
         self.log_clock: Callable[[], float] = time.monotonic  # paces the warnings; tests inject one
 
@@ -146,8 +146,8 @@ class RsiLink:
             head = fast_head(data)
             if head is None:
                 pkt = parse_full(data)
-            else:
-                self._last_datagram = data  # one the check accepted: rehearse() cannot raise on it
+            elif not self._rehearsal:
+                self._rehearsal = data  # the first the check accepted: rehearse() cannot raise on it
         except Exception as exc:  # ProtocolError by contract; anything else is a parser bug, and
             # raising out of datagram_received would leave the robot's cycle unanswered.
             c.malformed += 1
@@ -194,15 +194,18 @@ class RsiLink:
         self._send(self.builder.build(ipoc, corr), addr, ipoc, t_rx)
 
     def rehearse(self) -> None:
-        """Run the check the next packet will meet on the last one, and throw the result away.
+        """Run the check the next packet will meet on one the robot sent, and throw the result away.
 
         Between packets the machine runs other work (on a VM, other guests), which evicts the
         check's code and data from the CPU's caches; the next packet would then pay for bringing
         them back before its reply goes out.  The preparer calls this once its reply is ready, a
-        millisecond or so before the packet is due.
+        millisecond or so before the packet is due.  One packet is kept, the first the check
+        accepted: the check's path depends on the shape, the same every cycle, not on the numbers
+        (and keeping each new one would keep a datagram a cycle longer than the cycle needs: a
+        disk-full HIL test saw the allocator grow the heap by 132 kB when it did).
         """
-        if self._last_datagram:
-            fast_head(self._last_datagram)
+        if self._rehearsal:
+            fast_head(self._rehearsal)
 
     def _send(self, reply: bytes, addr: tuple[str | object, ...], ipoc: int, t_rx: int) -> None:
         assert self._transport is not None

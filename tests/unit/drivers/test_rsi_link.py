@@ -140,7 +140,7 @@ async def test_a_flood_without_ipoc_logs_one_line_a_second(
     assert len(caplog.records) == 2
 
 
-async def test_the_rehearsal_runs_the_check_on_the_last_good_packet_and_changes_nothing(
+async def test_the_rehearsal_runs_the_check_on_a_packet_the_check_accepted_and_changes_nothing(
     link: RsiLink, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import dataclasses
@@ -160,14 +160,18 @@ async def test_the_rehearsal_runs_the_check_on_the_last_good_packet_and_changes_
     link.rehearse()
     assert checked == []  # nothing received yet: nothing to rehearse on
     robot = Krc4Emulator(Krc4Config(), World())
-    good, bad = robot._packet(4711), robot._packet(2**63)  # the robot's own shape; IPOC out of range
+    bad, good, later = robot._packet(2**63), robot._packet(4711), robot._packet(4715)  # IPOC out of range
     link.max_datagram_bytes = 2048
     s = sender("127.0.0.1")
-    assert await exchange(s, link.bound_port, good) is not None
     await exchange(s, link.bound_port, bad, timeout_s=0.2)
     assert link.counters.malformed == 1
+    checked.clear()
+    link.rehearse()
+    assert checked == []  # the refused one is not rehearsed on
+    for data in (good, later):
+        assert await exchange(s, link.bound_port, data) is not None
     before = dataclasses.asdict(link.counters)
     checked.clear()
     link.rehearse()
-    assert checked == [good]  # the last packet the check accepted, not the refused one
+    assert checked == [good]  # the first the check accepted, kept (not one datagram a cycle)
     assert dataclasses.asdict(link.counters) == before
