@@ -46,8 +46,8 @@ class RsiConfig:
     # Each reply is computed this long before its packet is due and sent the moment the packet
     # has been checked (rtctl/runtime/prepared.py, docs/control.md); 0: computed on arrival.
     prepare_lead_ms: float = 1.0
-    # Once the reply is prepared, run the packet check on the last packet, so that the next one
-    # finds its code in the CPU's caches (drivers/rsi.py, RsiLink.rehearse).
+    # Once the reply is prepared, run the packet check on a packet the robot sent, so that the
+    # next one finds its code in the CPU's caches (drivers/rsi.py, RsiLink.rehearse).
     rehearse: bool = True
 
     def __post_init__(self) -> None:
