@@ -63,8 +63,7 @@ def pytest_runtest_call(item: pytest.Item) -> Iterator[None]:
 
 
 def _steal_section(item: pytest.Item) -> str | None:
-    before, after = item.stash.get(_STEAL_KEY, None), CpuTimes.now()
-    share = None if before is None or after is None else steal_share(before, after)
+    share = steal_share(item.stash.get(_STEAL_KEY, None), CpuTimes.now())
     if share is None:
         return None
     return (

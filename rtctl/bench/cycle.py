@@ -141,8 +141,6 @@ def machine() -> dict[str, Any]:
 
 def machine_cpu(before: CpuTimes | None, after: CpuTimes | None) -> dict[str, float | None]:
     """How busy the machine was during a window, and how much of it the host stole (a VM)."""
-    if before is None or after is None:
-        return {"machine_cpu_busy": None, "machine_cpu_steal": None}
     busy, steal = busy_share(before, after), steal_share(before, after)
     return {
         "machine_cpu_busy": None if busy is None else round(busy, 3),
@@ -160,12 +158,16 @@ def _pct(share: float | None) -> str:
 class EchoProcess(_Proc):
     """``python -m rtctl.bench.echo`` bound to ``port``, bounded by ``max_seconds``."""
 
-    def __init__(self, workdir: Path, port: int, loop: str, max_seconds: float) -> None:
+    def __init__(
+        self, workdir: Path, port: int, loop: str, max_seconds: float, cpu_wakeup_latency_us: int | None
+    ) -> None:
         self.ready = workdir / f"echo-ready-{port}.json"
         self.stamps = workdir / f"echo-stamps-{port}.json"
         argv = [sys.executable, "-m", "rtctl.bench.echo", "--port", str(port), "--loop", loop]
         argv += ["--max-seconds", str(max_seconds), "--ready-file", str(self.ready)]
         argv += ["--stamps-file", str(self.stamps)]
+        if cpu_wakeup_latency_us is not None:  # hold the CPUs awake, as the daemon's [rt] does
+            argv += ["--cpu-wakeup-latency-us", str(cpu_wakeup_latency_us)]
         super().__init__(argv, workdir / f"echo-{port}.log")
 
     def __enter__(self) -> EchoProcess:
@@ -356,9 +358,8 @@ def echo_target(
     work: Path, port: int, args: argparse.Namespace, bound_s: float
 ) -> tuple[EchoProcess, CellProcess]:
     """The bare echo and its robot emulator, scheduled as the daemon and its robot are."""
-    echo = EchoProcess(work, port, args.loop, bound_s)
-    if args.cpu_awake == "held":  # as the daemon holds them (rt.hold_cpu_awake, the default)
-        echo.argv += ["--cpu-wakeup-latency-us", str(RtConfig().cpu_wakeup_latency_us)]
+    held = args.cpu_awake == "held"  # as the daemon holds them (rt.hold_cpu_awake, the default)
+    echo = EchoProcess(work, port, args.loop, bound_s, RtConfig().cpu_wakeup_latency_us if held else None)
     _fifo(echo, target_priority(args))
     cell = CellProcess(work, port, tracker=False, max_seconds=bound_s)
     _fifo(cell, FIFO_ROBOT if args.fifo else None)

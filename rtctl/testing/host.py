@@ -7,6 +7,7 @@ report says so (tests/conftest.py), so that a reader does not chase a bug that i
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,7 +21,7 @@ class CpuTimes:
 
     total: int
     steal: int
-    idle: int = 0
+    idle: int
 
     @classmethod
     def parse(cls, proc_stat: str) -> CpuTimes:
@@ -44,24 +45,28 @@ class CpuTimes:
             return None
 
 
-def _share(before: CpuTimes, after: CpuTimes, part: int) -> float | None:
+def _share(before: CpuTimes | None, after: CpuTimes | None, part: Callable[[CpuTimes], int]) -> float | None:
+    if before is None or after is None:
+        return None
     dt = after.total - before.total
-    return None if dt <= 0 else part / dt
+    return None if dt <= 0 else (part(after) - part(before)) / dt
 
 
-def busy_share(before: CpuTimes, after: CpuTimes) -> float | None:
-    """The share of the machine's CPU time not idle between two readings: ours and stolen.
+def busy_share(before: CpuTimes | None, after: CpuTimes | None) -> float | None:
+    """The share of the machine's CPU time not idle between two readings: ours and stolen
+    (None: a reading is missing or no time passed).
 
     >>> busy_share(CpuTimes(1000, 40, 800), CpuTimes(1200, 90, 900))
     0.5
     """
-    return _share(before, after, (after.total - after.idle) - (before.total - before.idle))
+    return _share(before, after, lambda t: t.total - t.idle)
 
 
-def steal_share(before: CpuTimes, after: CpuTimes) -> float | None:
-    """The share of the machine's CPU time stolen between two readings (None: no time passed).
+def steal_share(before: CpuTimes | None, after: CpuTimes | None) -> float | None:
+    """The share of the machine's CPU time stolen between two readings (None: a reading is
+    missing or no time passed).
 
-    >>> steal_share(CpuTimes(1000, 40), CpuTimes(1200, 90))
+    >>> steal_share(CpuTimes(1000, 40, 800), CpuTimes(1200, 90, 900))
     0.25
     """
-    return _share(before, after, after.steal - before.steal)
+    return _share(before, after, lambda t: t.steal)

@@ -30,7 +30,8 @@ def test_a_malformed_proc_stat_is_refused_with_what_it_read() -> None:
 
 
 def test_no_time_passed_gives_no_share() -> None:
-    assert steal_share(CpuTimes(1000, 40), CpuTimes(1000, 40)) is None
+    assert steal_share(CpuTimes(1000, 40, 800), CpuTimes(1000, 40, 800)) is None
+    assert steal_share(None, CpuTimes(1000, 40, 800)) is None
 
 
 def test_the_machine_now_reads_a_total_that_only_grows() -> None:
