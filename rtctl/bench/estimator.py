@@ -18,8 +18,11 @@ from collections.abc import Callable
 
 import numpy as np
 
+from rtctl.drivers.tracker import TrackerSample, TrackerStatus
 from rtctl.robot import THESIS_HOME_Q_DEG, THESIS_TOOL_POSE, RobotModel
+from rtctl.runtime.config import Config, FramesConfig
 from rtctl.runtime.estimation import EstimatorConfig, PoseEstimator
+from rtctl.runtime.tool_pose import ToolPoseSource
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,9 +66,31 @@ def run(args: argparse.Namespace) -> int:
         x[:] += 0.1 * (z6[i] - x)
 
     est = PoseEstimator(cfg)
+    # As the tracker drivers hand them over: tuples of floats, the quaternion unit length.
+    pos_t = [(float(x), float(y), float(z)) for x, y, z in pos]
+    quat_t = [
+        (float(w), float(x), float(y), float(z))
+        for w, x, y, z in quat / np.linalg.norm(quat, axis=1)[:, None]
+    ]
 
     def update(i: int) -> None:
-        est.update(float(t[i]), pos[i], quat[i])
+        est.update(float(t[i]), pos_t[i], quat_t[i])
+
+    # The daemon's whole per-sample feed: the sample carried through the cell's frames (a
+    # tracker 3 m away, a probe offset from the tool) and into its own estimator.
+    frames = FramesConfig(
+        T_base_tracker=(3000.0, 500.0, 200.0, 170.0, 5.0, -3.0),
+        T_tool_probe=(0.0, 60.0, 40.0, 0.0, 0.0, 90.0),
+    )
+    feed = ToolPoseSource(Config(frames=frames), None)
+    feed.estimator = PoseEstimator(cfg)
+    samples = [
+        TrackerSample(i, float(t[i]), float(t[i]) + 5e-4, pos_t[i], quat_t[i], TrackerStatus.OK)
+        for i in range(n)
+    ]
+
+    def feed_sample(i: int) -> None:
+        feed._update_estimator(samples[i])
 
     def predict(i: int) -> None:
         est.predict_pose(float(t[i]) + 0.012)
@@ -80,15 +105,17 @@ def run(args: argparse.Namespace) -> int:
     rows = [
         ("baseline: numpy 6-vector update", _time_calls(baseline, n)),
         ("PoseEstimator.update", _time_calls(update, n)),
+        ("tracker sample → frames → update", _time_calls(feed_sample, n)),
         ("PoseEstimator.predict_pose", _time_calls(predict, n)),
         ("RobotModel.cartesian_to_joint_correction", _time_calls(joint_corr, min(n, 5000))),
     ]
     print(f"{'per call, µs':<38} {'median':>9} {'p99':>9} {'max':>9}")
     for name, us in rows:
         print(_row(name, us))
-    per_cycle = 4 * np.median(rows[1][1]) + np.median(rows[2][1]) + np.median(rows[3][1])
-    print(f"median per 4 ms cycle (4 updates + predict + joint correction): {per_cycle:.1f} µs")
-    print(f"estimator: accepted {est.accepted}, rejected {est.rejected}")
+    per_cycle = 4 * np.median(rows[2][1]) + np.median(rows[3][1]) + np.median(rows[4][1])
+    print(f"median per 4 ms cycle (4 samples fed + predict + joint correction): {per_cycle:.1f} µs")
+    for name, e in (("update", est), ("feed", feed.estimator)):
+        print(f"estimator ({name}): accepted {e.accepted}, rejected {e.rejected}")
     return 0
 
 
