@@ -98,6 +98,23 @@ def quat_mul(p: tuple[float, ...], q: tuple[float, ...]) -> Quat:
     )
 
 
+def quat_rotate(q: tuple[float, ...], v: tuple[float, ...]) -> tuple[float, float, float]:
+    """The vector ``v`` rotated by the unit quaternion ``q``: ``quat_wxyz_to_rot(q) @ v`` in floats.
+
+    >>> [round(c, 12) + 0.0 for c in quat_rotate((math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5)), (1.0, 0.0, 0.0))]
+    [0.0, 1.0, 0.0]
+    """
+    w, x, y, z = q
+    vx, vy, vz = v
+    # t = 2 u × v with u the vector part; then v' = v + w t + u × t.
+    tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
+    return (
+        vx + w * tx + (y * tz - z * ty),
+        vy + w * ty + (z * tx - x * tz),
+        vz + w * tz + (x * ty - y * tx),
+    )
+
+
 def quat_conj(q: tuple[float, ...]) -> Quat:
     """The inverse rotation of a unit quaternion."""
     return (q[0], -q[1], -q[2], -q[3])

@@ -96,18 +96,21 @@ class PoseEstimator:
         w4 = (2.0 * math.pi * c.bandwidth_hz) ** 4
         # White-acceleration PSD per axis: mm²/s³ for x, y, z and rad²/s³ for r.
         self.accel_psd = np.array([w4 * s_pos**2 * dt] * 3 + [w4 * s_rot**2 * dt] * 3)
-        self._R = np.array([s_pos**2] * 3 + [s_rot**2] * 3)  # measurement variance per axis
-        self._P0_vel = np.array([c.sigma_vel0_mm_s**2] * 3 + [math.radians(c.sigma_rate0_deg_s) ** 2] * 3)
-        self.gate_nis = float(chi2.isf(c.gate_false_reject_prob, 6))
         # The model is six independent constant-velocity axes: F, Q, H and R are block-diagonal per
         # axis (its value and its rate), and so the covariance stays.  The filter keeps each
-        # axis's 2×2 covariance as three vectors over the axes (P00 value, P01, P11 rate) and
+        # axis's 2×2 covariance as three lists over the axes (P00 value, P01, P11 rate) and
         # updates them in closed form: the same filter as a 12-state one, a quarter of its cost.
-        self._x = np.zeros(6)  # x, y, z (mm) and the rotation vector r (rad)
-        self._v = np.zeros(6)  # their rates
-        self._P00 = np.zeros(6)
-        self._P01 = np.zeros(6)
-        self._P11 = np.zeros(6)
+        # Plain float lists, not arrays: this runs for every tracker sample (1 kHz), and numpy's
+        # per-call overhead on six numbers is most of the work (estimator update in BENCHMARKS.md).
+        self._a = [float(v) for v in self.accel_psd]
+        self._R = [s_pos**2] * 3 + [s_rot**2] * 3  # measurement variance per axis
+        self._P0_vel = [c.sigma_vel0_mm_s**2] * 3 + [math.radians(c.sigma_rate0_deg_s) ** 2] * 3
+        self.gate_nis = float(chi2.isf(c.gate_false_reject_prob, 6))
+        self._x = [0.0] * 6  # x, y, z (mm) and the rotation vector r (rad)
+        self._v = [0.0] * 6  # their rates
+        self._P00 = [0.0] * 6
+        self._P01 = [0.0] * 6
+        self._P11 = [0.0] * 6
         self.reset()
 
     # -- state --------------------------------------------------------------------------------
@@ -126,12 +129,11 @@ class PoseEstimator:
             self.reinitialised = 0
         self.last_nis = math.nan
 
-    def _init_on(self, t_s: float, p: Vec, q: tuple[float, float, float, float]) -> None:
+    def _init_on(self, t_s: float, p: tuple[float, ...], q: tuple[float, float, float, float]) -> None:
         self._q_ref = q
-        self._x = np.zeros(6)
-        self._x[:3] = p
-        self._v = np.zeros(6)
-        self._P00, self._P01, self._P11 = self._R.copy(), np.zeros(6), self._P0_vel.copy()
+        self._x = [p[0], p[1], p[2], 0.0, 0.0, 0.0]
+        self._v = [0.0] * 6
+        self._P00, self._P01, self._P11 = list(self._R), [0.0] * 6, list(self._P0_vel)
         self._t_last = t_s
         self._initialised = True
         self._streak = 1
@@ -155,10 +157,10 @@ class PoseEstimator:
     def update(self, t_s: float, position_mm: ArrayLike, quat_wxyz: ArrayLike) -> bool:
         """Feed one tracker sample (time s, position mm, orientation quaternion w,x,y,z in the
         same frame as the position).  Returns True if accepted; rejected samples only count."""
-        p = np.asarray(position_mm, dtype=float).reshape(-1)
-        qa = np.asarray(quat_wxyz, dtype=float).reshape(-1)
-        qn = float(np.linalg.norm(qa)) if qa.shape == (4,) else math.nan
-        if p.shape != (3,) or not (np.all(np.isfinite(p)) and math.isfinite(qn) and qn > 0.5):
+        p = _floats(position_mm, 3)
+        qa = _floats(quat_wxyz, 4)
+        qn = math.sqrt(sum(v * v for v in qa)) if qa is not None else math.nan
+        if p is None or qa is None or not (math.isfinite(sum(p)) and math.isfinite(qn) and qn > 0.5):
             self.invalid += 1
             self.rejected += 1
             return False
@@ -174,24 +176,26 @@ class PoseEstimator:
             self.out_of_order += 1
             self.rejected += 1
             return False
-        q_rel = quat_mul(quat_conj(self._q_ref), q)
-        z = np.empty(6)
-        z[:3] = p
-        z[3:] = quat_log(q_rel)
+        z = (*p, *quat_log(quat_mul(quat_conj(self._q_ref), q)))
 
-        # Predict (per axis: x += v·dt; P = F P Fᵀ + Q with the white-acceleration Q) ...
-        a = self.accel_psd
-        P00 = self._P00 + (2.0 * dt) * self._P01 + (dt * dt) * self._P11 + a * (dt**3 / 3.0)
-        P01 = self._P01 + dt * self._P11 + a * (dt * dt / 2.0)
-        P11 = self._P11 + a * dt
-        x = self._x + dt * self._v
-        # ... and gate the innovation: S is diagonal, so its NIS is a sum of squares.
-        S = P00 + self._R
-        y = z - x
-        nis = float(np.sum(y * y / S))
+        # Predict each axis (x += v·dt; P = F P Fᵀ + Q with the white-acceleration Q) and gate the
+        # innovation: S is diagonal, so its NIS is a sum of squares.  One loop over the six axes
+        # in plain floats; nothing is stored until the sample is accepted.
+        c00, c01, c11, dt2, dtdt = dt**3 / 3.0, dt * dt / 2.0, dt, 2.0 * dt, dt * dt
+        predicted = []
+        nis = 0.0
+        for p00, p01, p11, ai, ri, xi, vi, zi in zip(
+            self._P00, self._P01, self._P11, self._a, self._R, self._x, self._v, z
+        ):
+            m00 = p00 + dt2 * p01 + dtdt * p11 + ai * c00
+            m01 = p01 + dt * p11 + ai * c01
+            xm = xi + dt * vi
+            s, y = m00 + ri, zi - xm
+            nis += y * y / s
+            predicted.append((m00, m01, p11 + ai * c11, xm, vi, y, s))
         self.last_nis = nis
         if nis > self.gate_nis:
-            # A rejected sample never changes the state (nothing above was stored).
+            # A rejected sample never changes the state.
             self.rejected += 1
             self.consecutive_rejected += 1
             self._streak = 0
@@ -200,19 +204,24 @@ class PoseEstimator:
                 self.reinitialised += 1
                 self._init_on(t_s, p, q)
             return False
-        k0, k1 = P00 / S, P01 / S  # the gain, value and rate
-        self._x = x + k0 * y
-        self._v = self._v + k1 * y
-        self._P00, self._P01, self._P11 = (1.0 - k0) * P00, (1.0 - k0) * P01, P11 - k1 * P01
+        x, v, P00, P01, P11 = [], [], [], [], []
+        for m00, m01, m11, xm, vi, y, s in predicted:
+            k0, k1 = m00 / s, m01 / s  # the gain, value and rate
+            x.append(xm + k0 * y)
+            v.append(vi + k1 * y)
+            P00.append((1.0 - k0) * m00)
+            P01.append((1.0 - k0) * m01)
+            P11.append(m11 - k1 * m01)
+        self._x, self._v, self._P00, self._P01, self._P11 = x, v, P00, P01, P11
         self._t_last = t_s
         self.accepted += 1
         self._streak += 1
         self.consecutive_rejected = 0
-        r = self._x[3:6]
-        if float(r @ r) > self.config.reanchor_rad**2:
+        r0, r1, r2 = self._x[3], self._x[4], self._x[5]
+        if r0 * r0 + r1 * r1 + r2 * r2 > self.config.reanchor_rad**2:
             # Move the reference onto the estimate; rates are body rates and stay as they are.
-            self._q_ref = quat_mul(self._q_ref, quat_exp(float(r[0]), float(r[1]), float(r[2])))
-            self._x[3:6] = 0.0
+            self._q_ref = quat_mul(self._q_ref, quat_exp(r0, r1, r2))
+            self._x[3:6] = [0.0, 0.0, 0.0]
         return True
 
     # -- outputs ------------------------------------------------------------------------------
@@ -225,9 +234,8 @@ class PoseEstimator:
         self._require()
         x, v = self._x, self._v
         dt = t_s - self._t_last
-        pos = x[:3] + v[:3] * dt
-        rv = x[3:6] + v[3:6] * dt
-        q = quat_mul(self._q_ref, quat_exp(float(rv[0]), float(rv[1]), float(rv[2])))
+        pos = np.array([x[0] + v[0] * dt, x[1] + v[1] * dt, x[2] + v[2] * dt])
+        q = quat_mul(self._q_ref, quat_exp(x[3] + v[3] * dt, x[4] + v[4] * dt, x[5] + v[5] * dt))
         return pos, q
 
     def predict_matrix(self, t_s: float) -> Vec:
@@ -252,9 +260,21 @@ class PoseEstimator:
     @property
     def velocity_mm_s(self) -> Vec:
         self._require()
-        return np.asarray(self._v[:3].copy())
+        return np.array(self._v[:3])
 
     @property
     def position_std_mm(self) -> Vec:
         self._require()
-        return np.sqrt(self._P00[:3])
+        return np.sqrt(np.array(self._P00[:3]))
+
+
+def _floats(v: ArrayLike, n: int) -> tuple[float, ...] | None:
+    """``v`` as ``n`` floats (a tuple, a list or any array of that many), or None: wrong shape."""
+    if not isinstance(v, tuple | list):
+        v = np.asarray(v, dtype=float).reshape(-1).tolist()
+    if len(v) != n:
+        return None
+    try:
+        return tuple(float(c) for c in v)
+    except (TypeError, ValueError):
+        return None

@@ -19,7 +19,15 @@ from collections.abc import Callable
 import numpy as np
 
 from rtctl.drivers.tracker import Tracker, TrackerSample
-from rtctl.geometry import invert, matrix_to_pose, pose_to_matrix, quat_wxyz_to_rot, rot_to_quat_wxyz
+from rtctl.geometry import (
+    invert,
+    matrix_to_pose,
+    pose_to_matrix,
+    quat_mul,
+    quat_rotate,
+    quat_wxyz_to_rot,
+    rot_to_quat_wxyz,
+)
 from rtctl.runtime.config import Config
 from rtctl.runtime.estimation import PoseEstimator
 from rtctl.runtime.safety import Blocker, Refusal
@@ -33,6 +41,9 @@ class ToolPoseSource:
         self.tracker = tracker
         self.T_base_tracker = pose_to_matrix(config.frames.T_base_tracker)
         self.T_probe_tool = invert(pose_to_matrix(config.frames.T_tool_probe))
+        # The same two frames as a quaternion and an offset each, for the estimator's 1 kHz feed.
+        self._q_base_tracker, self._p_base_tracker = _quat_and_offset(self.T_base_tracker)
+        self._q_probe_tool, self._p_probe_tool = _quat_and_offset(self.T_probe_tool)
         self.stale_ms = config.limits.tracker_stale_ms
         self._stale_s = self.stale_ms / 1000.0
         self._lead_s = config.control.estimator_lead_ms / 1000.0
@@ -135,7 +146,7 @@ class ToolPoseSource:
         """Feed the samples that arrived since the last cycle into the estimator.
 
         Called right after a reply has gone out, when the next robot packet is a cycle away, so
-        the filter's work (~40 µs a sample) never sits between a packet and its
+        the filter's work (~17 µs a sample hot, `rtctl bench estimator`) never sits between a packet and its
         answer.  The next cycle's prediction extrapolates from these samples to its own time.
         """
         pending = self._pending
@@ -145,17 +156,21 @@ class ToolPoseSource:
     def _update_estimator(self, s: TrackerSample) -> None:
         est = self.estimator
         assert est is not None
-        T = np.eye(4)
-        T[:3, :3] = quat_wxyz_to_rot(s.quat_wxyz)
-        T[:3, 3] = s.position_mm
-        T_base_tool = self.T_base_tracker @ T @ self.T_probe_tool
+        # T_base_tool = T_base_tracker · T_tracker_probe · T_probe_tool, in quaternions and floats
+        # (a sample's quaternion is unit length: drivers/tracker_checks.py).
+        q_bt, q_pt = self._q_base_tracker, self._q_probe_tool
+        px, py, pz = quat_rotate(s.quat_wxyz, self._p_probe_tool)
+        sx, sy, sz = s.position_mm
+        dx, dy, dz = quat_rotate(q_bt, (sx + px, sy + py, sz + pz))
+        bx, by, bz = self._p_base_tracker
+        q_base_tool = quat_mul(quat_mul(q_bt, s.quat_wxyz), q_pt)
         # Samples arrive in TCP bursts that share one receive time, so time them by the tracker's
         # own clock, mapped onto ours by the smallest observed (arrival − stamp): that offset is
         # the transport latency floor, and it may drift slowly (the 1 µs/sample allowance).
         off = s.t_rx_mono_s - s.t_tracker_s
         self._clock_offset_s = off if off < self._clock_offset_s + 1e-6 else self._clock_offset_s + 1e-6
         t_s = s.t_tracker_s + self._clock_offset_s
-        est.update(t_s, T_base_tool[:3, 3], rot_to_quat_wxyz(T_base_tool[:3, :3]))
+        est.update(t_s, (bx + dx, by + dy, bz + dz), q_base_tool)
 
     def measure(self, s: TrackerSample) -> np.ndarray:
         """Tool pose in the base frame from one probe sample (cached per sample)."""
@@ -167,3 +182,9 @@ class ToolPoseSource:
         pose = matrix_to_pose(self.T_base_tracker @ T @ self.T_probe_tool)
         self._meas_cache = (s.seq, pose)
         return pose
+
+
+def _quat_and_offset(T: np.ndarray) -> tuple[tuple[float, float, float, float], tuple[float, float, float]]:
+    """A rigid transform as its rotation's unit quaternion (w, x, y, z) and its offset (mm)."""
+    w, x, y, z = (float(c) for c in rot_to_quat_wxyz(T[:3, :3]))
+    return (w, x, y, z), (float(T[0, 3]), float(T[1, 3]), float(T[2, 3]))
