@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import enum
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -48,10 +49,14 @@ log = logging.getLogger(__name__)
 _NAN6 = (float("nan"),) * 6
 
 
-def _wrap180(angles_deg: np.ndarray) -> np.ndarray:
-    """Angles (deg) wrapped into [-180, 180)."""
-    out: np.ndarray = (angles_deg + 180.0) % 360.0 - 180.0
-    return out
+def _wrap180(angle_deg: float) -> float:
+    """An angle (deg) wrapped into [-180, 180)."""
+    return (angle_deg + 180.0) % 360.0 - 180.0
+
+
+def _clamp(v: float, limit: float) -> float:
+    """``v`` limited to ±``limit`` (a NaN stays NaN, as np.clip keeps it)."""
+    return -limit if v < -limit else limit if v > limit else v
 
 
 @dataclass
@@ -76,7 +81,7 @@ class _Result:
 
     delta: np.ndarray  # Cartesian increment, mm and deg, base frame
     meas: np.ndarray | None
-    err: np.ndarray
+    err: tuple[float, ...]  # setpoint − measured (NaN: not running or no measurement)
     sample: TrackerSample | None
     now: float  # the time it was computed for (the packet's, monotonic s)
     tracker_age_us: int  # the sample's age as the staleness limit judged it then; -1: no sample
@@ -519,14 +524,11 @@ class Controller:
         elif self.motion.retracting:
             delta = self.motion.retract_step()
             self.sp_prev = self.sp.copy()
-        if self.state is State.RUNNING or self.state is State.HOLD:
-            err = self.sp - meas if meas is not None else np.full(6, np.nan)
-            if meas is not None:
-                for i in (3, 4, 5):
-                    err[i] = wrap_deg(float(err[i]))
-        else:
-            err = np.full(6, np.nan)
-        self.stats.err_norm_mm = float(np.linalg.norm(err[:3]))
+        err: tuple[float, ...] = _NAN6
+        if meas is not None and (self.state is State.RUNNING or self.state is State.HOLD):
+            e = [s - m for s, m in zip(self.sp.tolist(), meas.tolist())]
+            err = (*e[:3], *(wrap_deg(a) for a in e[3:]))
+        self.stats.err_norm_mm = math.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
         # The age the staleness limit judged, kept for the recording: recomputed when a prepared
         # reply is committed, the robot's clock would already count the packet it answered.
         age_us = int(self.pose_source.age_ms(sample, now) * 1000.0) if sample else -1
@@ -573,7 +575,7 @@ class Controller:
                 self.rsi.last_delay,
                 *(float(v) for v in r.sp),
                 *m,
-                *(float(v) for v in r.err),
+                *r.err,
                 *out,
                 int(sample.status) if sample else -1,
                 r.tracker_age_us,
@@ -609,43 +611,43 @@ class Controller:
                 f"error did not settle below {c.settle_tolerance_mm} mm within {c.settle_timeout_s} s",
             )
             return np.zeros(6)
-        sp = self.sp.copy()
         assert self.p0 is not None  # running: connected, the start pose is known
+        # The step's arithmetic is on six Python floats, not numpy calls on 6-vectors: this runs
+        # every cycle, and numpy's per-call overhead would be most of its cost.
+        sp = self.sp.tolist()
         # Feed-forward: to the new setpoint from where the robot was told to be.  Without feedback
         # nothing else would make up an increment the robot dropped (a late reply), so there it
         # is measured from C, which _forget_lost keeps honest; with feedback the PID does.
-        delta = sp - (self.p0 + self.total if not feedback and self._cartesian else self.sp_prev)
+        ref = (self.p0 + self.total if not feedback and self._cartesian else self.sp_prev).tolist()
+        delta = [s - r for s, r in zip(sp, ref)]
         # Angles may sit on different ±360° branches (the robot reports C = −180, a path says 180):
         # every angular difference is wrapped, so a branch change never becomes motion.
-        delta[3:] = _wrap180(delta[3:])
+        delta[3:] = [_wrap180(d) for d in delta[3:]]
         if feedback and meas is not None:
-            err = sp - meas
-            for i in (3, 4, 5):
-                err[i] = wrap_deg(float(err[i]))
-            delta += np.array(self.pid.step(list(err)))
+            err = [s - m for s, m in zip(sp, meas.tolist())]
+            err[3:] = [wrap_deg(e) for e in err[3:]]
+            delta = [d + u for d, u in zip(delta, self.pid.step(err))]
         lim = self.cfg.limits
-        np.clip(delta[:3], -lim.step_mm, lim.step_mm, out=delta[:3])
-        np.clip(delta[3:], -lim.step_deg, lim.step_deg, out=delta[3:])
-        assert self.p0 is not None
+        delta = [_clamp(d, lim.step_mm) for d in delta[:3]] + [_clamp(d, lim.step_deg) for d in delta[3:]]
         # How far the robot's commanded pose is off the nominal path after this step.  RSol is the
         # robot's own account of its commanded pose, so an increment the robot never applied (a
         # missed reply in #RELATIVE mode) is not counted as a push; without RSol, our own sum.
-        commanded = rsol if rsol is not None else self.p0 + self.total
-        dev = commanded + delta - sp
-        dev[3:] = _wrap180(dev[3:])
-        if np.any(np.abs(dev[:3]) > lim.feedback_total_mm) or np.any(
-            np.abs(dev[3:]) > lim.feedback_total_deg
+        commanded = (rsol if rsol is not None else self.p0 + self.total).tolist()
+        dev = [c + d - s for c, d, s in zip(commanded, delta, sp)]
+        dev[3:] = [_wrap180(d) for d in dev[3:]]
+        if any(abs(d) > lim.feedback_total_mm for d in dev[:3]) or any(
+            abs(d) > lim.feedback_total_deg for d in dev[3:]
         ):
             self.state = State.FAULT
             self.raise_alarm(
                 "correction_limit",
                 f"feedback correction would exceed ±{lim.feedback_total_mm:g} mm / "
                 f"±{lim.feedback_total_deg:g}° off the nominal path "
-                f"(deviation {np.round(dev, 3).tolist()}); motion stopped",
+                f"(deviation {[round(d, 3) for d in dev]}); motion stopped",
             )
             return np.zeros(6)
-        self.sp_prev = sp
-        return delta
+        self.sp_prev = self.sp.copy()
+        return np.array(delta)
 
     def _begin_retract(self, reason: str, now: float) -> None:
         """Spindle fault mid-cut: hold, then back off along the wall normal (never into the part).
