@@ -53,6 +53,26 @@ def rot_to_zyx_deg(R: Vec) -> tuple[float, float, float]:
     return math.degrees(a), math.degrees(b), math.degrees(c)
 
 
+def quat_to_zyx_deg(q: tuple[float, ...]) -> tuple[float, float, float]:
+    """KUKA A, B, C (deg) of a unit quaternion (w, x, y, z): ``rot_to_zyx_deg(quat_wxyz_to_rot(q))``
+    from the five matrix entries it reads, in floats.
+
+    >>> [round(v, 9) + 0.0 for v in quat_to_zyx_deg((math.cos(0.25), 0.0, 0.0, math.sin(0.25)))]
+    [28.647889757, 0.0, 0.0]
+    """
+    w, x, y, z = q
+    sb = max(-1.0, min(1.0, -2.0 * (x * z - w * y)))  # −R20
+    b = math.asin(sb)
+    if abs(abs(sb) - 1.0) < 1e-9:
+        # Gimbal lock, as rot_to_zyx_deg: C = 0 and A from R01, R11.
+        a = math.atan2(-2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z))
+        c = 0.0
+    else:
+        a = math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))  # R10, R00
+        c = math.atan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))  # R21, R22
+    return math.degrees(a), math.degrees(b), math.degrees(c)
+
+
 def pose_to_matrix(pose: Vec | tuple[float, ...] | list[float]) -> Vec:
     """4×4 transform from a pose (x, y, z mm, a, b, c deg)."""
     x, y, z, a, b, c = (float(v) for v in pose)

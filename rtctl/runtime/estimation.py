@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
 from rtctl.errors import ConfigError, RtctlError
-from rtctl.geometry import quat_conj, quat_exp, quat_log, quat_mul, quat_wxyz_to_rot, rot_to_zyx_deg
+from rtctl.geometry import quat_conj, quat_exp, quat_log, quat_mul, quat_to_zyx_deg, quat_wxyz_to_rot
 
 Vec = NDArray[np.float64]
 
@@ -248,9 +248,12 @@ class PoseEstimator:
 
     def predict_pose(self, t_s: float) -> Vec:
         """Pose (x, y, z mm, a, b, c deg; KUKA ZYX) extrapolated to ``t_s`` (tracker time base)."""
-        pos, q = self.predict_state(t_s)
-        a, b, c = rot_to_zyx_deg(quat_wxyz_to_rot(q))
-        return np.array([pos[0], pos[1], pos[2], a, b, c])
+        self._require()
+        x, v = self._x, self._v
+        dt = t_s - self._t_last
+        q = quat_mul(self._q_ref, quat_exp(x[3] + v[3] * dt, x[4] + v[4] * dt, x[5] + v[5] * dt))
+        a, b, c = quat_to_zyx_deg(q)  # the once-per-cycle output: floats until the last step
+        return np.array([x[0] + v[0] * dt, x[1] + v[1] * dt, x[2] + v[2] * dt, a, b, c])
 
     @property
     def t_last_s(self) -> float:
