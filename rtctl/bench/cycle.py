@@ -263,6 +263,34 @@ def _recording_window(file: Path, t0_ns: int, t1_ns: int) -> dict[str, Any]:
 FIFO_SENSOR, FIFO_ROBOT = 40, 45
 
 
+def cpu_split(args: argparse.Namespace) -> tuple[str | None, str | None]:
+    """``--cpus``: the CPUs of the measured target and of its robot emulator, for ``taskset -c``
+    (None, None: both float over all of them).
+
+    ``split`` is the cell's layout: the robot is another machine, and the daemon has a core of its
+    own (``rt.cpus``).  On the bench the emulator, the twin and the tracker take the other CPUs.
+    """
+    if args.cpus == "shared":
+        return None, None
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        raise SystemExit(
+            f"rtctl bench cycle: --cpus split needs 2 CPUs or more (this process may use {cpus})"
+        )
+    return str(cpus[-1]), ",".join(str(c) for c in cpus[:-1])
+
+
+def _pin(proc: _Proc, cpus: str | None) -> None:
+    """Start ``proc`` on ``cpus`` only (all its threads), as ``rt.cpus`` would place the daemon."""
+    if cpus is not None:
+        proc.argv = ["taskset", "-c", cpus, *proc.argv]
+
+
+def _cpus_text(split: tuple[str | None, str | None]) -> str:
+    target, robot = split
+    return "CPUs shared" if target is None else f"target on CPU {target}, robot emulator on CPU {robot}"
+
+
 def _fifo(proc: _Proc, priority: int | None) -> None:
     """Start ``proc`` under SCHED_FIFO (all its threads inherit it), as systemd would."""
     if priority is not None:
@@ -277,8 +305,10 @@ def _as_uvloop(daemon: DaemonProcess) -> None:
 
 def bench_daemon(work: Path, args: argparse.Namespace, bound_s: float) -> dict[str, Any]:
     port = free_port(kind=2)  # SOCK_DGRAM
+    target_cpus, robot_cpus = cpu_split(args)
     with ExitStack() as stack:
         cell = CellProcess(work, port, max_seconds=bound_s)
+        _pin(cell, robot_cpus)
         _fifo(cell, FIFO_ROBOT if args.fifo else None)
         stack.enter_context(cell)
         lead = args.prepare_lead_ms
@@ -291,6 +321,7 @@ def bench_daemon(work: Path, args: argparse.Namespace, bound_s: float) -> dict[s
         )
         if args.loop == "uvloop":
             _as_uvloop(daemon)
+        _pin(daemon, target_cpus)
         _fifo(daemon, target_priority(args))
         stack.enter_context(daemon)
         deadline = time.monotonic() + 60.0  # a busy machine can keep the tracker stale for a while
@@ -360,8 +391,11 @@ def echo_target(
     """The bare echo and its robot emulator, scheduled as the daemon and its robot are."""
     held = args.cpu_awake == "held"  # as the daemon holds them (rt.hold_cpu_awake, the default)
     echo = EchoProcess(work, port, args.loop, bound_s, RtConfig().cpu_wakeup_latency_us if held else None)
+    target_cpus, robot_cpus = cpu_split(args)
+    _pin(echo, target_cpus)
     _fifo(echo, target_priority(args))
     cell = CellProcess(work, port, tracker=False, max_seconds=bound_s)
+    _pin(cell, robot_cpus)
     _fifo(cell, FIFO_ROBOT if args.fifo else None)
     return echo, cell
 
@@ -400,6 +434,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--rehearse", choices=("on", "off"), default="on", help="the daemon's rsi.rehearse (default on)"
     )
+    parser.add_argument(
+        "--cpus",
+        choices=("shared", "split"),
+        default="shared",
+        help="shared: every process on every CPU; split: the target (daemon or echo) alone on the last "
+        "CPU and its robot emulator on the others, as in the cell (default shared)",
+    )
     parser.add_argument("--targets", choices=("both", "daemon", "echo"), default="both")
     parser.add_argument("--path", type=Path, help="path the daemon runs in a loop (default: thesis cut)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
@@ -423,6 +464,7 @@ def run(args: argparse.Namespace) -> int:
         "loop": args.loop,
         "sched": f"SCHED_FIFO {FIFO_SENSOR} (robot {FIFO_ROBOT})" if args.fifo else "SCHED_OTHER",
         "cpu_awake": args.cpu_awake,
+        "cpus": _cpus_text(cpu_split(args)),
         "command": "rtctl bench cycle "
         + " ".join(sys.argv[3:] if sys.argv[1:3] == ["bench", "cycle"] else []),
     }
@@ -448,7 +490,9 @@ def run(args: argparse.Namespace) -> int:
     m = info["machine"]
     print(
         f"{m['nproc']} × {m['cpu']}, kernel {m['kernel']}, Python {m['python']}, loop {args.loop}, "
-        f"{info['sched']}, " + ("CPUs held awake" if info["cpu_awake"] == "held" else "CPUs free to sleep")
+        f"{info['sched']}, "
+        + ("CPUs held awake" if info["cpu_awake"] == "held" else "CPUs free to sleep")
+        + f", {info['cpus']}"
     )
     print(f"load: {info['load'] or 'none added'}; loadavg before {info['loadavg_before']}")
     print(format_table(results))

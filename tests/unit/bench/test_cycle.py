@@ -107,7 +107,7 @@ def test_the_echo_floor_runs_under_the_daemons_scheduling(fifo: bool, awake: str
 
     from rtctl.bench.cycle import FIFO_ROBOT, FIFO_SENSOR, echo_target, target_priority
 
-    args = argparse.Namespace(fifo=fifo, loop="asyncio", cpu_awake=awake)
+    args = argparse.Namespace(fifo=fifo, loop="asyncio", cpu_awake=awake, cpus="shared")
     echo, cell = echo_target(tmp_path, 49999, args, 10.0)
     assert target_priority(args) == (FIFO_SENSOR if fifo else None)
     if fifo:
@@ -117,6 +117,24 @@ def test_the_echo_floor_runs_under_the_daemons_scheduling(fifo: bool, awake: str
     else:
         assert "chrt" not in echo.argv and "chrt" not in cell.argv
         assert "--cpu-wakeup-latency-us" not in echo.argv
+
+
+def test_split_cpus_put_the_target_alone_on_the_last_cpu_and_its_robot_on_the_others(tmp_path: Any) -> None:
+    import argparse
+    import os
+
+    from rtctl.bench.cycle import FIFO_SENSOR, echo_target
+
+    cpus = sorted(os.sched_getaffinity(0))
+    args = argparse.Namespace(fifo=True, loop="asyncio", cpu_awake="held", cpus="split")
+    if len(cpus) < 2:
+        with pytest.raises(SystemExit, match="needs 2 CPUs or more"):
+            echo_target(tmp_path, 49999, args, 10.0)
+        return
+    echo, cell = echo_target(tmp_path, 49999, args, 10.0)
+    # chrt first, then taskset: the priority and the placement both reach the Python process.
+    assert echo.argv[:6] == ["chrt", "-f", str(FIFO_SENSOR), "taskset", "-c", str(cpus[-1])]
+    assert cell.argv[3:6] == ["taskset", "-c", ",".join(str(c) for c in cpus[:-1])]
 
 
 async def test_the_echo_stamps_its_own_processing_and_the_bench_reads_the_window(tmp_path: Any) -> None:
