@@ -14,6 +14,7 @@ operator; the controller acts on *whether* it says something, never on what.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -157,14 +158,18 @@ class ToolPoseSource:
     def _update_estimator(self, s: TrackerSample) -> None:
         est = self.estimator
         assert est is not None
-        # T_base_tool = T_base_tracker · T_tracker_probe · T_probe_tool, in quaternions and floats
-        # (a sample's quaternion is unit length: drivers/tracker_checks.py).
+        # T_base_tool = T_base_tracker · T_tracker_probe · T_probe_tool, in quaternions and floats.
+        # The drivers accept a quaternion within 1e-3 of unit length (drivers/tracker_checks.py);
+        # normalised here, as the matrix form did, or the probe offset would be scaled by |q|².
+        qw, qx, qy, qz = s.quat_wxyz
+        n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        q_s = (qw / n, qx / n, qy / n, qz / n)
         q_bt, q_pt = self._q_base_tracker, self._q_probe_tool
-        px, py, pz = quat_rotate(s.quat_wxyz, self._p_probe_tool)
+        px, py, pz = quat_rotate(q_s, self._p_probe_tool)
         sx, sy, sz = s.position_mm
         dx, dy, dz = quat_rotate(q_bt, (sx + px, sy + py, sz + pz))
         bx, by, bz = self._p_base_tracker
-        q_base_tool = quat_mul(quat_mul(q_bt, s.quat_wxyz), q_pt)
+        q_base_tool = quat_mul(quat_mul(q_bt, q_s), q_pt)
         # Samples arrive in TCP bursts that share one receive time, so time them by the tracker's
         # own clock, mapped onto ours by the smallest observed (arrival − stamp): that offset is
         # the transport latency floor, and it may drift slowly (the 1 µs/sample allowance).

@@ -32,11 +32,13 @@ class MemoryTracker(Tracker):
         status: TrackerStatus = TrackerStatus.OK,
         t_s: float | None = None,
         age_s: float = 0.0,
+        quat_scale: float = 1.0,
     ) -> None:
         """The probe at ``pose`` (x, y, z mm, a, b, c deg; tracker frame), received at ``t_s``
-        (default: the clock now), ``age_s`` ago; the tracker's own stamp is the same time."""
+        (default: the clock now), ``age_s`` ago; the tracker's own stamp is the same time.
+        ``quat_scale``: the quaternion sent that much off unit length (the drivers accept 1e-3)."""
         T = pose_to_matrix(pose)
-        q = rot_to_quat_wxyz(T[:3, :3])
+        q = rot_to_quat_wxyz(T[:3, :3]) * quat_scale
         seq = self._latest.seq + 1 if self._latest else 0
         t = (self.clock() if t_s is None else t_s) - age_s
         pos = (float(T[0, 3]), float(T[1, 3]), float(T[2, 3]))

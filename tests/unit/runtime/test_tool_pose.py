@@ -43,14 +43,16 @@ def test_the_tool_is_the_probe_carried_through_the_cells_frames() -> None:
 @pytest.mark.parametrize("seed", range(5))
 def test_the_estimator_is_fed_the_tool_the_frames_make_of_the_probe(seed: int) -> None:
     # The 1 kHz feed composes the frames in quaternions: it must give the matrices' tool pose,
-    # for frames and probe poses turned every way (a first sample initialises the estimate on it).
+    # for frames and probe poses turned every way (a first sample initialises the estimate on it),
+    # also from a quaternion the drivers accept a little off unit length.
     rng = np.random.default_rng(seed)
     poses = [(*rng.uniform(-2000, 2000, 3), *rng.uniform(-179, 179, 3)) for _ in range(3)]
     cfg = Config()
     cfg = replace(cfg, frames=replace(cfg.frames, T_base_tracker=poses[0], T_tool_probe=poses[1]))
     tracker = MemoryTracker()
     src = ToolPoseSource(cfg, tracker)
-    tracker.put(np.array(poses[2]), t_s=10.0)
+    # The quaternion a little off unit length, as the drivers still accept (|q|² within 1e-3).
+    tracker.put(np.array(poses[2]), t_s=10.0, quat_scale=1.0004)
     src.after_reply()
     assert src.estimator is not None and src.estimator.accepted == 1
     want = pose_to_matrix(poses[0]) @ pose_to_matrix(poses[2]) @ invert(pose_to_matrix(poses[1]))
