@@ -229,18 +229,25 @@ class PoseEstimator:
         if not self._initialised:
             raise EstimatorNotReady("pose estimator has no accepted tracker sample yet")
 
-    def predict_state(self, t_s: float) -> tuple[Vec, tuple[float, float, float, float]]:
-        """Position (mm) and orientation quaternion (w, x, y, z) extrapolated to ``t_s``."""
+    def _extrapolate(
+        self, t_s: float
+    ) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+        """Position (mm) and orientation quaternion extrapolated to ``t_s``, in floats."""
         self._require()
         x, v = self._x, self._v
         dt = t_s - self._t_last
-        pos = np.array([x[0] + v[0] * dt, x[1] + v[1] * dt, x[2] + v[2] * dt])
+        pos = (x[0] + v[0] * dt, x[1] + v[1] * dt, x[2] + v[2] * dt)
         q = quat_mul(self._q_ref, quat_exp(x[3] + v[3] * dt, x[4] + v[4] * dt, x[5] + v[5] * dt))
         return pos, q
 
+    def predict_state(self, t_s: float) -> tuple[Vec, tuple[float, float, float, float]]:
+        """Position (mm) and orientation quaternion (w, x, y, z) extrapolated to ``t_s``."""
+        pos, q = self._extrapolate(t_s)
+        return np.array(pos), q
+
     def predict_matrix(self, t_s: float) -> Vec:
         """4×4 pose extrapolated to ``t_s`` (mm); use this to form rotation errors without Euler angles."""
-        pos, q = self.predict_state(t_s)
+        pos, q = self._extrapolate(t_s)
         T = np.eye(4)
         T[:3, :3] = quat_wxyz_to_rot(q)
         T[:3, 3] = pos
@@ -248,12 +255,8 @@ class PoseEstimator:
 
     def predict_pose(self, t_s: float) -> Vec:
         """Pose (x, y, z mm, a, b, c deg; KUKA ZYX) extrapolated to ``t_s`` (tracker time base)."""
-        self._require()
-        x, v = self._x, self._v
-        dt = t_s - self._t_last
-        q = quat_mul(self._q_ref, quat_exp(x[3] + v[3] * dt, x[4] + v[4] * dt, x[5] + v[5] * dt))
-        a, b, c = quat_to_zyx_deg(q)  # the once-per-cycle output: floats until the last step
-        return np.array([x[0] + v[0] * dt, x[1] + v[1] * dt, x[2] + v[2] * dt, a, b, c])
+        pos, q = self._extrapolate(t_s)  # the once-per-cycle output: floats until the last step
+        return np.array([*pos, *quat_to_zyx_deg(q)])
 
     @property
     def t_last_s(self) -> float:
