@@ -12,14 +12,24 @@ answered exactly once, malformed or not (a bad one with the "stay still" correct
 with no readable IPOC is counted (``no_ipoc``) and not answered: the robot matches replies to its
 cycles by IPOC, and a reply it did not ask for (IPOC 0, or a guess) could sit in its receive queue
 and be taken as the next cycle's answer.  Datagrams from any other address are counted and ignored.
+
+With ``wire_command`` the socket's hot half runs in a process of its own (drivers/rsi_wire.py):
+it sends the prepared replies the moment their packet is checked, without waiting for this
+process's event loop, and forwards every datagram here.  This side then does what it does with
+the socket in its own loop, for every datagram the wire did not answer, and the bookkeeping for
+those it did.  If the wire process goes, the link reads the socket itself again.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import select
+import socket
+import subprocess
 import time
-from collections.abc import Callable
+from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Protocol, Self
@@ -35,12 +45,17 @@ from rtctl.drivers.rsi_protocol import (
     fast_packet,
     parse_full,
 )
+from rtctl.drivers.rsi_wire import RECV_BYTES, Forward, OfferSlot, unpack_forward
 from rtctl.errors import ProtocolError, RobotLinkError
 
 log = logging.getLogger(__name__)
 
 CycleHandler = Callable[[RobotPacket, int], tuple[float, ...]]
 SafeReply = Callable[[], tuple[float, ...]]
+# How long the link waits for the forward of a packet the wire answered with an offer this side
+# is withdrawing (RsiLink.withdraw): the wire sends it right after its reply, microseconds later.
+WIRE_FORWARD_TIMEOUT_S = 0.05
+WIRE_STOP_TIMEOUT_S = 1.0
 
 
 class PreparedReplies(Protocol):
@@ -53,6 +68,11 @@ class PreparedReplies(Protocol):
 
     def committed(self, pkt: RobotPacket, t_rx_ns: int) -> None:
         """The reply from ``take`` was sent: the packet's bookkeeping."""
+        ...
+
+    def taken(self, seq: int, ipoc: int, t_rx_ns: int) -> None:
+        """The wire process sent offer ``seq`` (RsiLink.offer) in answer to the packet with this
+        IPOC; ``committed`` follows, as after ``take``."""
         ...
 
 
@@ -101,6 +121,7 @@ class RsiLink:
         builder: ReplyBuilder,
         max_datagram_bytes: int = 2048,
         on_reply: Callable[[int, int, int], None] | None = None,
+        wire_command: Sequence[str] | None = None,
     ) -> None:
         self.host, self.port, self.robot_address = host, port, robot_address
         self.handler = handler
@@ -115,9 +136,21 @@ class RsiLink:
         self._rehearsal = b""  # a packet of the robot's, of the fast shape, for rehearse()
         self._last_log_s: dict[str, float] = {}
         self.log_clock: Callable[[], float] = time.monotonic  # paces the warnings; tests inject one
+        # The wire process (drivers/rsi_wire.py): the command that starts it, without its fds.
+        self.wire_command = wire_command
+        self.wire_state = "off"  # "off": this loop reads the socket; "process"; "lost": read here again
+        self.wire_dropped = 0  # datagrams the wire could not forward (this side not reading)
+        self.on_wire_lost: Callable[[str], None] | None = None  # e.g. to raise an alarm
+        self._sock: socket.socket | None = None  # the socket, when the wire shares it
+        self._wire: subprocess.Popen[bytes] | None = None
+        self._forwards: socket.socket | None = None
+        self._slot: OfferSlot | None = None
+        self._backlog: deque[Forward] = deque()  # read while waiting for one answer (withdraw)
 
     @property
     def bound_port(self) -> int:
+        if self._sock is not None:
+            return int(self._sock.getsockname()[1])
         assert self._transport is not None
         return int(self._transport.get_extra_info("sockname")[1])
 
@@ -129,8 +162,9 @@ class RsiLink:
             self._last_log_s[kind] = now
             log.warning(msg + " (counters: %s)", *args, self.counters)
 
-    def _on_datagram(self, data: bytes, addr: tuple[str | object, ...]) -> None:
-        t_rx = time.monotonic_ns()
+    def _on_datagram(self, data: bytes, addr: tuple[str | object, ...], t_rx: int | None = None) -> None:
+        if t_rx is None:
+            t_rx = time.monotonic_ns()
         c = self.counters
         if addr[0] != self.robot_address:
             c.foreign += 1
@@ -175,8 +209,7 @@ class RsiLink:
                 log.exception("prepared reply failed; computing this one on arrival")
                 reply = None
             if reply is not None:
-                assert self._transport is not None
-                self._transport.sendto(reply, addr)
+                self._sendto(reply, addr)
                 t_tx = time.monotonic_ns()
                 try:
                     prep.committed(_whole(pkt, head), t_rx)
@@ -208,9 +241,18 @@ class RsiLink:
             fast_head(self._rehearsal)
 
     def _send(self, reply: bytes, addr: tuple[str | object, ...], ipoc: int, t_rx: int) -> None:
-        assert self._transport is not None
-        self._transport.sendto(reply, addr)
+        self._sendto(reply, addr)
         self._sent(ipoc, t_rx, time.monotonic_ns())
+
+    def _sendto(self, reply: bytes, addr: tuple[str | object, ...]) -> None:
+        if self._sock is None:
+            assert self._transport is not None
+            self._transport.sendto(reply, addr)
+            return
+        try:  # never blocking: the wire keeps the shared socket blocking for its recvfrom
+            self._sock.sendto(reply, socket.MSG_DONTWAIT, addr)
+        except OSError as exc:
+            log.warning("RSI socket error: %s", exc)
 
     def _sent(self, ipoc: int, t_rx: int, t_tx: int) -> None:
         c = self.counters
@@ -222,17 +264,197 @@ class RsiLink:
         if self.after_reply is not None:
             self.after_reply()  # deferred work (estimator updates), now that the robot has its answer
 
+    # ----- the wire process (drivers/rsi_wire.py) -----
+
+    def offer(self, seq: int, ipoc: int, delay: int, deadline_ns: int, reply: bytes) -> bool:
+        """Hand a prepared reply to the wire, for the packet with this IPOC and Delay arriving by
+        ``deadline_ns``; False when there is no wire to take it (then ``take`` is asked)."""
+        if self.wire_state != "process":
+            return False
+        assert self._slot is not None
+        self._slot.offer(seq, ipoc, delay, deadline_ns, reply)
+        return True
+
+    def withdraw(self, seq: int) -> None:
+        """Offer ``seq`` is not to be sent.  If the wire sent it already, the packet it answered
+        is booked (``PreparedReplies.taken``, ``committed``) before this returns, so that whatever
+        withdraws it (a command, an alarm) comes after that packet, as it did in time."""
+        if self.wire_state != "process":
+            return
+        assert self._slot is not None and self._forwards is not None
+        if not self._slot.withdraw(seq):
+            return
+        for queued in self._backlog:
+            if queued.answered and queued.seq == seq:
+                self._backlog.remove(queued)
+                self._dispatch(queued)
+                return
+        deadline = time.monotonic() + WIRE_FORWARD_TIMEOUT_S
+        while (left := deadline - time.monotonic()) > 0:
+            if not select.select([self._forwards], [], [], left)[0]:
+                break
+            try:
+                f = self._read_forward()
+            except BlockingIOError:
+                continue
+            if f is None:
+                return  # the wire is gone (_wire_lost has said so)
+            if f.answered and f.seq == seq:
+                self._dispatch(f)
+                if self._backlog:
+                    asyncio.get_running_loop().call_soon(self._on_forwards)
+                return
+            self._backlog.append(f)  # earlier datagrams: in order, once this one is booked
+        self._wire_lost(
+            f"it sent offer {seq} but did not forward its packet within {WIRE_FORWARD_TIMEOUT_S} s"
+        )
+
+    def _read_forward(self) -> Forward | None:
+        assert self._forwards is not None
+        try:
+            msg = self._forwards.recv(RECV_BYTES + 512)
+        except BlockingIOError:
+            raise
+        except OSError as exc:
+            self._wire_lost(f"its socket failed: {exc}")
+            return None
+        if not msg:
+            code = self._wire.poll() if self._wire is not None else None
+            self._wire_lost(f"it closed its end (exit code {code})")
+            return None
+        return unpack_forward(msg)
+
+    def _on_forwards(self) -> None:
+        """The forward socket is readable (the event loop's reader), or the backlog has some."""
+        while True:
+            if self._backlog:
+                f: Forward | None = self._backlog.popleft()
+            elif self.wire_state != "process":
+                return
+            else:
+                try:
+                    f = self._read_forward()
+                except BlockingIOError:
+                    return
+                if f is None:
+                    continue  # lost: what is in the backlog still gets its turn
+            assert f is not None
+            self._dispatch(f)
+
+    def _dispatch(self, f: Forward) -> None:
+        self.wire_dropped = max(self.wire_dropped, f.dropped)
+        if not f.answered:
+            self._on_datagram(f.data, f.addr, f.t_rx_ns)
+            return
+        c = self.counters
+        c.received += 1
+        head = fast_head(f.data)  # the wire's own check accepted it: it cannot fail here
+        assert head is not None
+        prep = self.prepared
+        try:
+            assert prep is not None, "the wire sent an offer with no preparer to book it"
+            prep.taken(f.seq, head[0], f.t_rx_ns)
+            prep.committed(fast_packet(head), f.t_rx_ns)
+        except Exception:
+            c.handler_errors += 1
+            log.exception("bookkeeping after a reply the wire sent failed")
+        self._sent(head[0], f.t_rx_ns, f.t_tx_ns)
+
+    def _wire_lost(self, why: str) -> None:
+        if self.wire_state != "process":
+            return
+        self.wire_state = "lost"
+        msg = f"RSI wire process lost: {why}; the daemon answers the robot itself from now on"
+        log.error(msg)
+        loop = asyncio.get_running_loop()
+        assert self._forwards is not None and self._sock is not None
+        loop.remove_reader(self._forwards)
+        self._sock.setblocking(False)
+        loop.add_reader(self._sock, self._on_readable)
+        self._stop_wire()
+        if self.on_wire_lost is not None:
+            self.on_wire_lost(msg)
+
+    def _on_readable(self) -> None:
+        """The socket is this loop's again (the wire is lost): read what is there."""
+        assert self._sock is not None
+        while True:
+            try:
+                data, addr = self._sock.recvfrom(RECV_BYTES)
+            except BlockingIOError:
+                return
+            except OSError as exc:
+                log.warning("RSI socket error: %s", exc)
+                return
+            self._on_datagram(data, addr)
+
+    def _start_wire(self, command: Sequence[str]) -> None:
+        assert self._sock is not None
+        self._slot = OfferSlot.create()
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        fds = (self._sock.fileno(), theirs.fileno(), self._slot.fd)
+        argv = [*command, *(str(fd) for fd in fds), self.robot_address, str(self.max_datagram_bytes)]
+        try:
+            self._wire = subprocess.Popen(argv, pass_fds=fds, stdin=subprocess.DEVNULL)
+        except OSError as exc:
+            ours.close()
+            raise RobotLinkError(f"cannot start the RSI wire process {argv[0]}: {exc}") from exc
+        finally:
+            theirs.close()
+        ours.setblocking(False)
+        self._forwards = ours
+        asyncio.get_running_loop().add_reader(ours, self._on_forwards)
+        self.wire_state = "process"
+        log.info("RSI wire process %d answers the prepared replies", self._wire.pid)
+
+    def _stop_wire(self) -> None:
+        w, self._wire = self._wire, None
+        if w is not None and w.poll() is None:
+            w.terminate()
+            try:
+                w.wait(WIRE_STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                w.kill()
+                w.wait()
+        if self._forwards is not None:
+            self._forwards.close()
+            self._forwards = None
+
     async def __aenter__(self) -> Self:
         loop = asyncio.get_running_loop()
-        try:
-            transport, _ = await loop.create_datagram_endpoint(
-                lambda: _Protocol(self), local_addr=(self.host, self.port)
-            )
-        except OSError as exc:
-            raise RobotLinkError(f"cannot bind RSI socket {self.host}:{self.port}: {exc}") from exc
-        self._transport = transport
+        if self.wire_command is not None:
+            self._sock = self._bind()
+            try:
+                self._start_wire(self.wire_command)
+            except BaseException:
+                self._sock.close()
+                self._sock = None
+                raise
+        else:
+            try:
+                transport, _ = await loop.create_datagram_endpoint(
+                    lambda: _Protocol(self), local_addr=(self.host, self.port)
+                )
+            except OSError as exc:
+                raise RobotLinkError(f"cannot bind RSI socket {self.host}:{self.port}: {exc}") from exc
+            self._transport = transport
         log.info("RSI listening on %s:%d for robot %s", self.host, self.bound_port, self.robot_address)
         return self
+
+    def _bind(self) -> socket.socket:
+        try:
+            family, kind, proto, _, where = socket.getaddrinfo(self.host, self.port, type=socket.SOCK_DGRAM)[
+                0
+            ]
+            sock = socket.socket(family, kind, proto)
+        except OSError as exc:
+            raise RobotLinkError(f"cannot bind RSI socket {self.host}:{self.port}: {exc}") from exc
+        try:
+            sock.bind(where)
+        except OSError as exc:
+            sock.close()
+            raise RobotLinkError(f"cannot bind RSI socket {self.host}:{self.port}: {exc}") from exc
+        return sock
 
     async def __aexit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
@@ -240,6 +462,19 @@ class RsiLink:
         if self._transport is not None:
             self._transport.close()
             self._transport = None
+        if self._sock is not None:
+            loop = asyncio.get_running_loop()
+            if self._forwards is not None:
+                loop.remove_reader(self._forwards)
+            if self.wire_state == "lost":
+                loop.remove_reader(self._sock)
+            self.wire_state = "off"
+            self._stop_wire()
+            self._sock.close()
+            self._sock = None
+        if self._slot is not None:
+            self._slot.close()
+            self._slot = None
 
 
 def builder_for(

@@ -1,15 +1,22 @@
-"""The RSI UDP endpoint over loopback: who is obeyed, and one answer per robot packet."""
+"""The RSI UDP endpoint over loopback: who is obeyed, and one answer per robot packet.
+
+Every test that takes the ``link`` fixture runs twice: with the event loop reading the socket,
+and with the wire process (drivers/rsi_wire.py) reading it and forwarding what it does not answer
+(here, everything: nothing is offered to it), which must not change what the robot gets.
+"""
 
 from __future__ import annotations
 
 import asyncio
 import socket
+import sys
 
 import pytest
 
 from rtctl.drivers.rsi import RsiLink, builder_for
 from rtctl.drivers.rsi_protocol import RobotPacket
 
+WIRE = (sys.executable, "-m", "rtctl.drivers.rsi_wire")  # the wire process, without real-time settings
 GOOD = b'<Rob TYPE="KUKA"><RIst X="1" Y="2" Z="3" A="0" B="0" C="180"/><IPOC>{}</IPOC></Rob>'
 
 
@@ -38,8 +45,8 @@ async def exchange(s: socket.socket, port: int, data: bytes, timeout_s: float = 
         return None
 
 
-@pytest.fixture
-async def link() -> RsiLink:
+@pytest.fixture(params=["loop", "wire"])
+async def link(request: pytest.FixtureRequest) -> RsiLink:
     h = Handler()
     lk = RsiLink(
         "127.0.0.1",
@@ -49,8 +56,10 @@ async def link() -> RsiLink:
         lambda: (0.0,) * 6,
         builder_for("ImFree", "cartesian", "RKorr", "AK", False, None),
         max_datagram_bytes=512,
+        wire_command=WIRE if request.param == "wire" else None,
     )
     async with lk:
+        assert lk.wire_state == ("process" if request.param == "wire" else "off")
         yield lk  # type: ignore[misc]
 
 

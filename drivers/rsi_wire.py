@@ -1,0 +1,203 @@
+"""The wire process: the RSI socket's hot half, in a process of its own.
+
+The daemon's event loop does everything between packets: it feeds the tracker's 1 kHz samples
+to the estimator, prepares the next reply, writes the recording, answers the operator.  A robot
+packet that arrives while one of those runs waits for it, up to a millisecond or two.  The wire
+process does nothing but wait for the robot: it blocks in ``recvfrom`` on the RSI socket (shared
+with the daemon), checks the packet as the link would (the robot's address, the size, the fast
+shape of rsi_protocol.fast_head), and if the daemon has put a prepared reply for exactly this
+packet in the :class:`OfferSlot` (its IPOC, its Delay, not past its deadline), sends it at once.
+Every datagram is then forwarded to the daemon over a ``SOCK_SEQPACKET`` pair, marked answered
+or not, with its receive and send times.  The daemon does all the rest, as it did with the socket
+in its own loop: the bookkeeping of an answered packet, and everything about one not answered
+(fallbacks, "stay still" for a malformed one, the counters) (drivers/rsi.py).
+
+The slot is shared memory guarded by a POSIX record lock (``lockf``): the wire takes an offer
+and the daemon withdraws one (a command, an alarm: Controller._drop_prepared) under the lock, so
+exactly one of them wins.  When the wire won, its packet's forward is on its way, and the daemon
+reads it before it goes on (RsiLink.withdraw).
+
+``python -m rtctl.drivers.rsi_wire UDP_FD FORWARD_FD SLOT_FD ROBOT_ADDRESS MAX_BYTES`` runs it
+without real-time settings (the tests); the daemon starts it through rtctl.runtime.wire.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import mmap
+import os
+import signal
+import socket
+import struct
+import sys
+import time
+from dataclasses import dataclass
+
+from rtctl.drivers.rsi_protocol import fast_head
+from rtctl.errors import ProtocolError
+
+SLOT_BYTES = 4096
+_HEAD = struct.Struct("<IIqqqq")  # state, reply length, offer number, IPOC, Delay, deadline (ns)
+_REPLY_AT = 64
+EMPTY, READY, TAKEN = 0, 1, 2
+
+# A forward: answered?, offer number, rx and tx times (ns, CLOCK_MONOTONIC), datagrams the wire
+# could not forward so far, the sender's port and the length of its address; then the address
+# and the datagram.
+_FORWARD = struct.Struct("<BqqqIHB")
+RECV_BYTES = 65536  # a whole UDP datagram: the daemon judges an oversized one, not the wire
+
+
+class OfferSlot:
+    """One prepared reply, shared between the daemon (``offer``, ``withdraw``) and the wire
+    (``take``).  ``create()`` makes it; the wire opens the same memory from the fd it inherits."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        self._mem = mmap.mmap(fd, SLOT_BYTES)
+
+    @classmethod
+    def create(cls) -> OfferSlot:
+        fd = os.memfd_create("rtctl-rsi-offer", 0)
+        os.ftruncate(fd, SLOT_BYTES)
+        return cls(fd)
+
+    def close(self) -> None:
+        self._mem.close()
+        os.close(self.fd)
+
+    def offer(self, seq: int, ipoc: int, delay: int, deadline_ns: int, reply: bytes) -> None:
+        """The reply for the packet with this IPOC and Delay, if it comes by ``deadline_ns``."""
+        if len(reply) > SLOT_BYTES - _REPLY_AT:
+            raise ValueError(f"a reply of {len(reply)} bytes does not fit the offer slot")
+        fcntl.lockf(self.fd, fcntl.LOCK_EX)
+        try:
+            self._mem[_REPLY_AT : _REPLY_AT + len(reply)] = reply
+            _HEAD.pack_into(self._mem, 0, READY, len(reply), seq, ipoc, delay, deadline_ns)
+        finally:
+            fcntl.lockf(self.fd, fcntl.LOCK_UN)
+
+    def withdraw(self, seq: int) -> bool:
+        """Offer ``seq`` is not to be sent.  False: it was not (it never will be); True: the wire
+        took it first, and the packet it answered is being forwarded."""
+        fcntl.lockf(self.fd, fcntl.LOCK_EX)
+        try:
+            state, _n, s = _HEAD.unpack_from(self._mem, 0)[:3]
+            if s != seq:
+                return False
+            if state == READY:
+                struct.pack_into("<I", self._mem, 0, EMPTY)
+            return state == TAKEN
+        finally:
+            fcntl.lockf(self.fd, fcntl.LOCK_UN)
+
+    def take(self, ipoc: int, delay: int, t_rx_ns: int) -> tuple[int, bytes] | None:
+        """The wire's side: (offer number, reply) if the offer fits this packet; it is then
+        marked taken and is the wire's to send."""
+        fcntl.lockf(self.fd, fcntl.LOCK_EX)
+        try:
+            state, n, seq, o_ipoc, o_delay, deadline = _HEAD.unpack_from(self._mem, 0)
+            if state != READY or ipoc != o_ipoc or delay != o_delay or t_rx_ns > deadline:
+                return None
+            struct.pack_into("<I", self._mem, 0, TAKEN)
+            return seq, self._mem[_REPLY_AT : _REPLY_AT + n]
+        finally:
+            fcntl.lockf(self.fd, fcntl.LOCK_UN)
+
+
+@dataclass(frozen=True, slots=True)
+class Forward:
+    """A datagram as the wire received it, and whether it answered it."""
+
+    answered: bool
+    seq: int  # the offer it answered with (answered only)
+    t_rx_ns: int
+    t_tx_ns: int  # after the wire's sendto (answered only)
+    dropped: int  # forwards the wire could not hand over so far (the daemon not reading)
+    addr: tuple[str, int]
+    data: bytes
+
+
+def pack_forward(
+    answered: bool, seq: int, t_rx_ns: int, t_tx_ns: int, dropped: int, addr: object, data: bytes
+) -> bytes:
+    host, port = _host_port(addr)
+    h = host.encode("ascii", "replace")[:255]
+    return _FORWARD.pack(answered, seq, t_rx_ns, t_tx_ns, dropped, port, len(h)) + h + data
+
+
+def unpack_forward(msg: bytes) -> Forward:
+    answered, seq, t_rx, t_tx, dropped, port, n = _FORWARD.unpack_from(msg)
+    at = _FORWARD.size
+    return Forward(
+        bool(answered), seq, t_rx, t_tx, dropped, (msg[at : at + n].decode("ascii"), port), msg[at + n :]
+    )
+
+
+def _host_port(addr: object) -> tuple[str, int]:
+    if isinstance(addr, tuple) and len(addr) >= 2:
+        return str(addr[0]), int(addr[1])
+    return "", 0
+
+
+def serve(
+    udp: socket.socket, forward: socket.socket, slot: OfferSlot, robot_address: str, max_bytes: int
+) -> int:
+    """Answer the robot's packets from the slot and forward every datagram, until the daemon
+    closes its end of ``forward`` (or a signal ends the process)."""
+    udp.setblocking(True)  # the daemon only sends on it, each send MSG_DONTWAIT (drivers/rsi.py)
+    buf = bytearray(RECV_BYTES)
+    view = memoryview(buf)
+    dropped = 0
+    while True:
+        n, addr = udp.recvfrom_into(buf)
+        t_rx = time.monotonic_ns()
+        data = bytes(view[:n])
+        answered, seq, t_tx = False, 0, 0
+        if addr[0] == robot_address and n <= max_bytes:
+            try:
+                head = fast_head(data)
+            except ProtocolError:
+                head = None  # the daemon names what is wrong with it
+            # An offer is taken once: a repeated datagram finds it taken, and is the daemon's.
+            offer = None if head is None else slot.take(head[0], head[1], t_rx)
+            if offer is not None:
+                seq, reply = offer
+                try:
+                    udp.sendto(reply, addr)
+                except OSError as exc:  # taken all the same: the daemon books what it sent
+                    print(f"rsi wire: sendto failed: {exc}", file=sys.stderr, flush=True)
+                t_tx = time.monotonic_ns()
+                answered = True
+        msg = pack_forward(answered, seq, t_rx, t_tx, dropped, addr, data)
+        try:
+            forward.send(msg, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            dropped += 1  # the daemon has not read for many cycles: it is stalled, not the wire
+        except (BrokenPipeError, ConnectionResetError):
+            return 0  # the daemon is gone
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 5:
+        print("usage: rsi_wire UDP_FD FORWARD_FD SLOT_FD ROBOT_ADDRESS MAX_BYTES", file=sys.stderr)
+        return 2
+    udp_fd, fwd_fd, slot_fd = (int(a) for a in args[:3])
+    # The daemon stops it with SIGTERM; and it must not outlive a daemon that died without.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    _exit_with_parent()
+    udp = socket.socket(fileno=udp_fd)
+    forward = socket.socket(fileno=fwd_fd)
+    return serve(udp, forward, OfferSlot(slot_fd), args[3], int(args[4]))
+
+
+def _exit_with_parent() -> None:
+    import ctypes
+
+    pr_set_pdeathsig = 1  # <sys/prctl.h>
+    ctypes.CDLL(None).prctl(pr_set_pdeathsig, signal.SIGTERM)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

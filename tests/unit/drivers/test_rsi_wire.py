@@ -1,0 +1,192 @@
+"""The wire process (drivers/rsi_wire.py) over loopback: it sends an offered reply the moment its
+packet is checked, only to the packet it fits, once; the link books each one; a withdrawal that
+comes after the send books the packet first; and when the wire dies, the link answers itself."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import sys
+import time
+from collections.abc import AsyncIterator
+
+import pytest
+
+from rtctl.drivers.rsi import RsiLink, builder_for
+from rtctl.drivers.rsi_protocol import RobotPacket
+from rtctl.sim.krc4 import Krc4Config, Krc4Emulator
+from rtctl.sim.world import World
+
+WIRE = (sys.executable, "-m", "rtctl.drivers.rsi_wire")
+FAR_NS = 2**62  # a deadline no test reaches
+ROBOT = Krc4Emulator(Krc4Config(), World())  # its packets: the fast shape the wire checks
+
+
+def packet(ipoc: int) -> bytes:
+    return ROBOT._packet(ipoc)
+
+
+class Prep:
+    """The preparer's side of the link (PreparedReplies): it never has a reply of its own."""
+
+    def __init__(self) -> None:
+        self.took: list[tuple[int, int]] = []  # (offer, IPOC) the wire sent
+        self.booked: list[int] = []  # IPOCs booked after their reply went out
+
+    def take(self, ipoc: int, delay: int | None, t_rx_ns: int) -> bytes | None:
+        return None
+
+    def taken(self, seq: int, ipoc: int, t_rx_ns: int) -> None:
+        self.took.append((seq, ipoc))
+
+    def committed(self, pkt: RobotPacket, t_rx_ns: int) -> None:
+        self.booked.append(pkt.ipoc)
+
+
+class Handler:
+    def __init__(self) -> None:
+        self.ipocs: list[int] = []
+
+    def __call__(self, pkt: RobotPacket, _t: int) -> tuple[float, ...]:
+        self.ipocs.append(pkt.ipoc)
+        return (0.02, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+BUILDER = builder_for("ImFree", "cartesian", "RKorr", "AK", False, None)
+OFFERED = (0.5, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@pytest.fixture
+async def rig() -> AsyncIterator[tuple[RsiLink, Prep, Handler, socket.socket]]:
+    handler, prep = Handler(), Prep()
+    link = RsiLink("127.0.0.1", 0, "127.0.0.1", handler, lambda: (0.0,) * 6, BUILDER, 2048, wire_command=WIRE)
+    link.prepared = prep
+    robot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    robot.bind(("127.0.0.1", 0))
+    async with link:
+        yield link, prep, handler, robot
+    robot.close()
+
+
+async def until(cond: object, timeout_s: float = 2.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not cond():  # type: ignore[operator]
+        assert time.monotonic() < deadline, "timed out"
+        await asyncio.sleep(0.005)
+
+
+def exchange(robot: socket.socket, port: int, ipoc: int) -> bytes:
+    """The robot's side, blocking: this event loop does not run until the reply is here, so
+    only the wire can have sent it."""
+    robot.settimeout(2.0)
+    robot.sendto(packet(ipoc), ("127.0.0.1", port))
+    return robot.recv(4096)
+
+
+async def ask(robot: socket.socket, port: int, ipoc: int, data: bytes | None = None) -> bytes:
+    """The robot's side, with this event loop running (the link may answer)."""
+    robot.setblocking(False)
+    robot.sendto(packet(ipoc) if data is None else data, ("127.0.0.1", port))
+    return await asyncio.wait_for(asyncio.get_running_loop().sock_recv(robot, 4096), 2.0)
+
+
+async def test_the_wire_sends_the_offered_reply_and_the_link_books_its_packet(
+    rig: tuple[RsiLink, Prep, Handler, socket.socket],
+) -> None:
+    link, prep, handler, robot = rig
+    offered = BUILDER.build(4711, OFFERED)
+    assert link.offer(1, 4711, 0, FAR_NS, offered)
+    assert exchange(robot, link.bound_port, 4711) == offered  # before this loop ran at all
+    await until(lambda: prep.booked == [4711])
+    assert prep.took == [(1, 4711)] and handler.ipocs == []
+    assert link.counters.received == link.counters.replied == 1
+    # The next packet has no offer: the link answers it, with the handler's reply.
+    reply = await ask(robot, link.bound_port, 4715)
+    assert b"<IPOC>4715</IPOC>" in reply and b'X="0.02000"' in reply
+    await until(lambda: handler.ipocs == [4715])
+
+
+@pytest.mark.parametrize(
+    "ipoc, delay, deadline_ns, why",
+    [
+        (4715, 0, FAR_NS, "another packet's"),
+        (4711, 1, FAR_NS, "the robot counted a late reply since"),
+        (4711, 0, 0, "past its deadline"),
+    ],
+)
+async def test_an_offer_that_does_not_fit_the_packet_is_not_sent(
+    rig: tuple[RsiLink, Prep, Handler, socket.socket], ipoc: int, delay: int, deadline_ns: int, why: str
+) -> None:
+    link, prep, handler, robot = rig
+    link.offer(1, ipoc, delay, deadline_ns, BUILDER.build(ipoc, OFFERED))
+    reply = await ask(robot, link.bound_port, 4711)
+    assert b"<IPOC>4711</IPOC>" in reply and b'X="0.02000"' in reply, why  # the handler's
+    await until(lambda: handler.ipocs == [4711])
+    assert prep.took == []
+
+
+async def test_a_malformed_packet_with_the_offers_ipoc_gets_hold_not_the_offer(
+    rig: tuple[RsiLink, Prep, Handler, socket.socket],
+) -> None:
+    link, prep, handler, robot = rig
+    link.offer(1, 4711, 0, FAR_NS, BUILDER.build(4711, OFFERED))
+    bad = packet(4711).replace(b'X="', b'X="nan', 1)
+    reply = await ask(robot, link.bound_port, 4711, bad)
+    assert b"<IPOC>4711</IPOC>" in reply and b'X="0.00000"' in reply  # "stay still"
+    await until(lambda: link.counters.malformed == 1)
+    assert prep.took == [] and handler.ipocs == []
+
+
+async def test_a_repeated_packet_is_not_sent_the_offer_twice(
+    rig: tuple[RsiLink, Prep, Handler, socket.socket],
+) -> None:
+    link, prep, _handler, robot = rig
+    offered = BUILDER.build(4711, OFFERED)
+    link.offer(1, 4711, 0, FAR_NS, offered)
+    assert exchange(robot, link.bound_port, 4711) == offered
+    again = await ask(robot, link.bound_port, 4711)
+    assert again != offered and b"<IPOC>4711</IPOC>" in again  # the link's answer
+    await until(lambda: link.counters.replied == 2)
+    assert prep.took == [(1, 4711)]
+
+
+async def test_a_withdrawal_after_the_wire_sent_the_reply_books_the_packet_before_it_returns(
+    rig: tuple[RsiLink, Prep, Handler, socket.socket],
+) -> None:
+    link, prep, _handler, robot = rig
+    offered = BUILDER.build(4711, OFFERED)
+    link.offer(7, 4711, 0, FAR_NS, offered)
+    assert exchange(robot, link.bound_port, 4711) == offered
+    assert prep.booked == []  # this loop has not read the forward yet
+    link.withdraw(7)  # e.g. a hold command, now: too late for this packet
+    assert prep.took == [(7, 4711)] and prep.booked == [4711]
+    link.withdraw(7)  # and only once
+    await asyncio.sleep(0.05)
+    assert prep.booked == [4711] and link.counters.replied == 1
+
+
+async def test_a_withdrawn_offer_is_not_sent(rig: tuple[RsiLink, Prep, Handler, socket.socket]) -> None:
+    link, prep, handler, robot = rig
+    link.offer(3, 4711, 0, FAR_NS, BUILDER.build(4711, OFFERED))
+    link.withdraw(3)
+    reply = await ask(robot, link.bound_port, 4711)
+    assert b'X="0.02000"' in reply  # the handler's, computed on arrival
+    await until(lambda: handler.ipocs == [4711])
+    assert prep.took == []
+
+
+async def test_when_the_wire_process_dies_the_link_answers_the_robot_itself(
+    rig: tuple[RsiLink, Prep, Handler, socket.socket],
+) -> None:
+    link, _prep, handler, robot = rig
+    lost: list[str] = []
+    link.on_wire_lost = lost.append
+    assert link._wire is not None
+    link._wire.kill()
+    await until(lambda: link.wire_state == "lost")
+    assert len(lost) == 1 and "wire process lost" in lost[0]
+    assert not link.offer(1, 4711, 0, FAR_NS, BUILDER.build(4711, OFFERED))  # nothing to take it
+    for ipoc in (4711, 4715):
+        reply = await ask(robot, link.bound_port, ipoc)
+        assert f"<IPOC>{ipoc}</IPOC>".encode() in reply and b'X="0.02000"' in reply
+    assert handler.ipocs == [4711, 4715]
