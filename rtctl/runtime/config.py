@@ -49,6 +49,11 @@ class RsiConfig:
     # Once the reply is prepared, run the packet check on a packet the robot sent, so that the
     # next one finds its code in the CPU's caches (drivers/rsi.py, RsiLink.rehearse).
     rehearse: bool = True
+    # Send the prepared replies from a process of their own, which waits for nothing but the
+    # robot (drivers/rsi_wire.py, rtctl/runtime/wire.py); false: this process's event loop reads
+    # the socket.  Only with prepare_lead_ms > 0 and Cartesian corrections (nothing is prepared
+    # in joint mode).
+    wire_process: bool = True
 
     def __post_init__(self) -> None:
         if not 0 < self.listen_port < 65536:

@@ -187,6 +187,9 @@ class Controller:
         # RSI session.  A reply prepared in an older generation is not sent.
         self.generation = 0
         self._outstanding: Prepared | None = None  # prepared, neither sent nor discarded yet
+        # Called first whenever the generation changes: the wire process must not send a reply
+        # prepared before (rtctl/runtime/prepared.py, ReplyPreparer.withdraw).
+        self.on_drop: Callable[[], None] | None = None
         self.interlock_cfg: Any = None  # InterlockConfig when a spindle is configured (retract plan)
 
     # ----- operator commands (called between cycles, on the same event loop) -----
@@ -446,6 +449,8 @@ class Controller:
         """Something a prepared reply could not foresee (a command, an alarm, a path, a new RSI
         session, a reply computed on arrival): it is not sent, and what it changed is put back
         before anything else happens."""
+        if self.on_drop is not None:
+            self.on_drop()  # may book a packet the wire answered with it first (commit)
         self.generation += 1
         p, self._outstanding = self._outstanding, None
         if p is not None:

@@ -26,6 +26,7 @@ from rtctl.drivers.spindle import Spindle
 from rtctl.drivers.tracker import Tracker
 from rtctl.errors import DeviceError, RtctlError, SafetyError
 from rtctl.path import load_path
+from rtctl.runtime import wire
 from rtctl.runtime.config import Config
 from rtctl.runtime.control import Controller
 from rtctl.runtime.devices import make_spindle, make_tracker
@@ -179,16 +180,22 @@ class Daemon:
             "last_processing_us": link.counters.last_reply_ns / 1000.0,
             "max_processing_us": link.counters.max_reply_ns / 1000.0,
             "link": {
-                k: getattr(link.counters, k)
-                for k in (
-                    "received",
-                    "replied",
-                    "foreign",
-                    "malformed",
-                    "no_ipoc",
-                    "oversized",
-                    "handler_errors",
-                )
+                **{
+                    k: getattr(link.counters, k)
+                    for k in (
+                        "received",
+                        "replied",
+                        "foreign",
+                        "malformed",
+                        "no_ipoc",
+                        "oversized",
+                        "handler_errors",
+                    )
+                },
+                # The wire process (drivers/rsi_wire.py): "off", "process", or "lost" (the daemon
+                # reads the socket again), and the datagrams it could not hand over.
+                "wire": link.wire_state,
+                "wire_dropped": link.wire_dropped,
             },
             "tracker": self._tracker_status(now),
             "alarms": [{"code": a.code, "message": a.message, "acked": a.acked} for a in ctl.alarms[-10:]],
@@ -315,6 +322,8 @@ class Daemon:
             apply_rt(cfg.rt)
             stack.enter_context(CpuWakeupHold(cfg.rt))  # until the daemon stops
             r = cfg.rsi
+            # The wire process sends prepared replies: with none (lead 0, joint mode) it has no job.
+            wired = r.wire_process and r.prepare_lead_ms > 0 and r.correction == "cartesian"
             builder = builder_for(
                 r.sentype, r.correction, r.cartesian_element, r.joint_element, r.with_stop, r.digital_out
             )
@@ -328,14 +337,19 @@ class Daemon:
                     builder,
                     r.max_datagram_bytes,
                     self.recorder.stamp_tx if self.recorder else None,
+                    wire.command(cfg.rt) if wired else None,
                 )
             )
+            self.link.on_wire_lost = lambda why: ctl.raise_alarm("rsi_wire", why)
             if r.prepare_lead_ms > 0:
                 loop = asyncio.get_running_loop()
                 self.preparer = ReplyPreparer(ctl, builder, r.prepare_lead_ms, loop.call_later)
                 self.link.handler = self.preparer.compute
                 self.link.prepared = self.preparer
                 self.link.after_reply = self.preparer.after_reply
+                if wired:
+                    self.preparer.offers = self.link
+                    ctl.on_drop = self.preparer.withdraw
                 if r.rehearse:
                     self.preparer.rehearse = self.link.rehearse
             elif ctl.estimator is not None:

@@ -23,8 +23,16 @@ A prepared reply is not used, and the packet's reply is computed on arrival as b
   the reply prepared for the next packet is kept for it.
 
 Nothing is lost either way: a reply not used is discarded and the controller put back as it was
-before the preparation (:meth:`Controller.discard`).  docs/control.md says why the cycle of delay
-the prepared reply adds is safe.
+before the preparation (:meth:`Controller.discard`).
+
+With the wire process (drivers/rsi_wire.py, ``rsi.wire_process``) the prepared reply is also
+offered to it (``offers``, the link): the wire sends it the moment the packet is checked, without
+waiting for this event loop, and the link then books it (:meth:`taken`, :meth:`committed`).
+Whatever would make the reply wrong (a command, an alarm: everything that changes the
+controller's generation) withdraws the offer first (:meth:`withdraw`, through
+``Controller.on_drop``); if the wire had sent it already, its packet is booked before.
+
+docs/control.md says why the cycle of delay the prepared reply adds is safe.
 """
 
 from __future__ import annotations
@@ -34,6 +42,7 @@ import logging
 import time
 from collections import Counter
 from collections.abc import Callable
+from typing import Protocol
 
 from rtctl.drivers.rsi_protocol import ReplyBuilder, RobotPacket
 from rtctl.runtime.control import Controller, Prepared
@@ -66,6 +75,14 @@ def reply_counts(counts: dict[str, int] | None, cycles: int) -> dict[str, int]:
     return {k: counts.get(k, 0) for k in KINDS}
 
 
+class Offers(Protocol):
+    """Where a prepared reply is offered to the wire process (drivers/rsi.py, RsiLink)."""
+
+    def offer(self, seq: int, ipoc: int, delay: int, deadline_ns: int, reply: bytes) -> bool: ...
+
+    def withdraw(self, seq: int) -> None: ...
+
+
 class ReplyPreparer:
     """Prepares each reply ``lead_ms`` before its packet is due; the link takes it on arrival."""
 
@@ -93,6 +110,9 @@ class ReplyPreparer:
         self._kind = "first"  # why this packet's reply is computed on arrival (compute())
         self._pending: Prepared | None = None  # taken, to be committed once sent
         self.rehearse: Callable[[], None] | None = None  # the link's, run once a reply is ready
+        self.offers: Offers | None = None  # the wire process's slot (the link), when there is one
+        self._seq = 0  # offers made
+        self._open: int | None = None  # the offer the wire may still send
 
     # ----- the link's side (drivers/rsi.py, PreparedReplies) -----
 
@@ -102,7 +122,8 @@ class ReplyPreparer:
         if ipoc == self._last_ipoc:
             self._kind = "repeat"
             self.counts["repeat"] += 1
-            return None
+            return None  # and the offer for the next packet stays
+        self.withdraw()  # the wire passed this packet: this side answers it, and no one else
         self._observe(ipoc, t_rx_ns)
         p, self._prepared = self._prepared, None
         if p is None:
@@ -122,6 +143,22 @@ class ReplyPreparer:
         assert p is not None, "committed() without a reply from take()"
         self.counts["prepared"] += 1
         self.ctl.commit(p, pkt, t_rx_ns)
+
+    def taken(self, seq: int, ipoc: int, t_rx_ns: int) -> None:
+        """The wire process sent offer ``seq`` for the packet with this IPOC: as :meth:`take`
+        when the reply fits (the wire checked what take checks, and a withdrawal came too late)."""
+        if self._open == seq:
+            self._open = None
+        self._observe(ipoc, t_rx_ns)
+        p, self._prepared = self._prepared, None
+        assert p is not None and p.ipoc == ipoc and seq == self._seq, f"offer {seq} is not the one prepared"
+        self._pending = p
+
+    def withdraw(self) -> None:
+        """The offer, if one is open, is not to be sent (Controller.on_drop, and :meth:`take`)."""
+        seq, self._open = self._open, None
+        if seq is not None and self.offers is not None:
+            self.offers.withdraw(seq)  # books the packet first if the wire sent it already
 
     def compute(self, pkt: RobotPacket, t_rx_ns: int) -> tuple[float, ...]:
         """The fallback: this packet's reply computed on its arrival (the link's handler)."""
@@ -192,5 +229,10 @@ class ReplyPreparer:
             return
         self._prepared = p
         self._reply = self.builder.build(ipoc, p.out)
+        if self.offers is not None:
+            self._seq += 1
+            if self.offers.offer(self._seq, ipoc, p.delay, due_ns + self.cycle_ns // 2, self._reply):
+                self._open = self._seq
+                return  # the wire warms nothing of this process's: nothing to rehearse
         if self.rehearse is not None:
             self.rehearse()

@@ -60,6 +60,8 @@ EXAMPLE_STATUS: dict[str, Any] = {
         "no_ipoc": 0,
         "oversized": 0,
         "handler_errors": 0,
+        "wire": "process",
+        "wire_dropped": 0,
     },
     "tracker": {
         "used": True,

@@ -5,6 +5,10 @@ Two controllers see the same packets and tracker samples: one with the preparer,
 every reply on arrival (the reference).  The estimator is off so that both measure the same
 sample (with it, the prepared reply also sees the samples of the last millisecond, which is the
 point of preparing late).  The event loop's timer is the test's: it fires when the test says.
+
+``Rig(wire=True)`` runs the wire process's side in this process, on a real offer slot
+(drivers/rsi_wire.py): the offer is taken, or not, as the wire takes it, and the link's booking
+(taken, committed) can be held back to play a command that comes after the wire sent its reply.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import pytest
 
 from rtctl.drivers.rsi import builder_for
 from rtctl.drivers.rsi_protocol import RobotPacket
+from rtctl.drivers.rsi_wire import OfferSlot
 from rtctl.examples import thesis_cut_path
 from rtctl.runtime.config import Config
 from rtctl.runtime.control import Controller
@@ -69,8 +74,45 @@ class Side:
         self.commanded = START.copy()
 
 
+class Wire:
+    """The wire process and the link's side of it (drivers/rsi_wire.py, drivers/rsi.py), in this
+    process: a real offer slot, and the booking of a packet the wire answered, which the link
+    does when it reads the forward, or at once when an offer it sent is withdrawn."""
+
+    def __init__(self, prep: ReplyPreparer) -> None:
+        self.slot = OfferSlot.create()
+        self.prep = prep
+        self.unbooked: tuple[int, RobotPacket, int] | None = None  # sent, its forward not read yet
+        self.sent: list[int] = []  # IPOCs the wire answered
+
+    def offer(self, seq: int, ipoc: int, delay: int, deadline_ns: int, reply: bytes) -> bool:
+        self.slot.offer(seq, ipoc, delay, deadline_ns, reply)
+        return True
+
+    def withdraw(self, seq: int) -> None:
+        if self.slot.withdraw(seq):
+            assert self.unbooked is not None and self.unbooked[0] == seq
+            self.book()
+
+    def arrive(self, pkt: RobotPacket, t_rx_ns: int) -> bytes | None:
+        """The wire's part of one packet: the reply it sends from the slot, if it fits."""
+        got = self.slot.take(pkt.ipoc, pkt.delay or 0, t_rx_ns)
+        if got is None:
+            return None
+        self.unbooked = (got[0], pkt, t_rx_ns)
+        self.sent.append(pkt.ipoc)
+        return got[1]
+
+    def book(self) -> None:
+        """The link reads the forward of the packet the wire answered."""
+        assert self.unbooked is not None
+        (seq, pkt, t_rx), self.unbooked = self.unbooked, None
+        self.prep.taken(seq, pkt.ipoc, t_rx)
+        self.prep.committed(pkt, t_rx)
+
+
 class Rig:
-    def __init__(self, mode: str = "relative", correction: str = "cartesian") -> None:
+    def __init__(self, mode: str = "relative", correction: str = "cartesian", wire: bool = False) -> None:
         cfg = Config()
         cfg = replace(
             cfg,
@@ -89,6 +131,11 @@ class Rig:
         self.delay = 0
         self.kinds: list[str] = []
         self.mode = mode
+        self.wire: Wire | None = None
+        if wire:
+            self.wire = Wire(self.prep)
+            self.prep.offers = self.wire
+            self.dut.ctl.on_drop = self.prep.withdraw
 
     def packet(self, side: Side, ipoc: int) -> RobotPacket:
         here = tuple(float(v) for v in side.commanded)
@@ -103,9 +150,11 @@ class Rig:
         between: object = None,
         samples: bool = True,
         late_reply: bool = False,
+        after: object = None,
     ) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """One cycle: samples of the tool, the preparation (if the timer is let fire), anything
-        ``between`` (a callable on both controllers), then the packet, ``late_ns`` late;
+        ``between`` (a callable on both controllers), then the packet, ``late_ns`` late, and
+        anything ``after`` it (with the wire: after it sent the reply, before the link booked it);
         ``late_reply``: the reply reaches the robot too late (not applied, counted in Delay)."""
         self.ipoc += ipoc_step
         for side in (self.ref, self.dut):
@@ -118,7 +167,9 @@ class Rig:
             between(self.dut.ctl)
         self.t_ns[0] += ipoc_step * 1_000_000 + late_ns
         out_ref = self.ref.ctl.cycle(self.packet(self.ref, self.ipoc), self.t_ns[0])
-        out_dut = self._link(self.packet(self.dut, self.ipoc), self.t_ns[0])
+        out_dut = self._link(self.packet(self.dut, self.ipoc), self.t_ns[0], after)
+        if callable(after):
+            after(self.ref.ctl)
         self.t_ns[0] -= late_ns  # the robot's clock does not move with one late packet
         if late_reply:
             self.delay += 1
@@ -130,8 +181,20 @@ class Rig:
                 side.commanded = START + np.array(out)
         return out_ref, out_dut
 
-    def _link(self, pkt: RobotPacket, t_rx_ns: int) -> tuple[float, ...]:
-        """What drivers/rsi.py does with a parsed packet."""
+    def _link(self, pkt: RobotPacket, t_rx_ns: int, after: object = None) -> tuple[float, ...]:
+        """What drivers/rsi.py does with a parsed packet (and, with the wire, the wire first)."""
+        if self.wire is not None and (sent := self.wire.arrive(pkt, t_rx_ns)) is not None:
+            p = self.prep._prepared
+            assert p is not None and sent == self.builder.build(pkt.ipoc, p.out)
+            if callable(after):
+                after(self.dut.ctl)  # comes first to this loop; the withdrawal books the packet
+            if self.wire.unbooked is not None:
+                self.wire.book()
+            self.kinds.append("wire")
+            self.prep.after_reply()
+            return p.out
+        if callable(after):
+            after(self.dut.ctl)
         reply = self.prep.take(pkt.ipoc, pkt.delay, t_rx_ns)
         if reply is not None:
             p = self.prep._pending
@@ -290,3 +353,84 @@ def test_each_prepared_reply_is_followed_by_one_rehearsal_and_none_where_nothing
     for _ in range(5):
         joint.step()
     assert -1 not in rehearsals  # joint replies are computed on arrival: nothing to rehearse for
+
+
+def test_with_the_wire_each_reply_it_sends_is_the_reply_computed_on_arrival() -> None:
+    rig = Rig(wire=True)
+    rig.into_the_cut()
+    outs = [rig.step() for _ in range(200)]
+    assert all(same(r, d) for r, d in outs)
+    assert any(np.any(np.array(d) != 0) for _, d in outs)
+    assert rig.kinds[0] == "first" and set(rig.kinds[-200:]) == {"wire"}
+    assert rig.wire is not None and rig.wire.sent[-200:] == [rig.ipoc - 4 * k for k in range(199, -1, -1)]
+    assert rig.dut.rows[-1][-1] == "prepared" and rig.dut.rows[-1][:-1] == rig.ref.rows[-1][:-1]
+    assert np.array_equal(rig.ref.ctl.total, rig.dut.ctl.total)
+
+
+@pytest.mark.parametrize("mode", ["relative", "absolute"])
+def test_with_the_wire_what_it_cannot_send_gets_the_reply_it_would_have_got(mode: str) -> None:
+    """The wire sends only an offer that fits; the rest is the link's, as without the wire."""
+    rig = Rig(mode, wire=True)
+    rig.into_the_cut()
+    assert rig.wire is not None
+
+    def check(kind: str, **step: object) -> None:
+        n, sent = len(rig.kinds), len(rig.wire.sent)  # type: ignore[union-attr]
+        r, d = rig.step(**step)  # type: ignore[arg-type]
+        assert rig.kinds[n] == kind and same(r, d), (kind, r, d)
+        assert len(rig.wire.sent) == sent  # type: ignore[union-attr]
+        r, d = rig.step()
+        assert rig.kinds[n + 1] == "wire" and same(r, d), (kind, "after")
+
+    check("early", prepare=False)
+    check("stale", late_ns=3_000_000)  # the wire's own deadline: half a cycle past due
+    check("ipoc", ipoc_step=8)
+
+    def robot_counts_a_late_reply(_ctl: Controller) -> None:
+        rig.delay = 1
+
+    check("delay", between=robot_counts_a_late_reply)
+    check("changed", between=lambda ctl: ctl.command("hold"))  # withdrawn before the packet
+    assert rig.dut.ctl.state is State.HOLD
+    check("changed", between=lambda ctl: ctl.command("resume"))
+    assert rig.dut.ctl.state is State.RUNNING
+
+
+def test_a_command_after_the_wire_sent_its_reply_comes_after_that_packet() -> None:
+    """The wire sent the reply; the hold reaches the loop before the forward does.  The hold
+    withdraws the offer, finds it sent, and books the packet first: the controller ends where the
+    reference does, which took the packet, then the hold."""
+    rig = Rig(wire=True)
+    rig.into_the_cut()
+    for _ in range(20):
+        rig.step()
+    r, d = rig.step(after=lambda ctl: ctl.command("hold"))
+    assert rig.kinds[-1] == "wire" and same(r, d) and np.any(np.array(d) != 0)  # it moved the robot
+    assert rig.dut.ctl.state is State.HOLD and rig.ref.ctl.state is State.HOLD
+    assert rig.dut.rows[-1][:-1] == rig.ref.rows[-1][:-1]  # its row, booked before the hold
+    assert np.array_equal(rig.ref.ctl.total, rig.dut.ctl.total)
+    outs = [rig.step() for _ in range(20)]  # held: "stay still", from the wire again
+    assert all(same(r, d) and d == ZERO6 for r, d in outs) and rig.kinds[-1] == "wire"
+    rig.step(between=lambda ctl: ctl.command("resume"))
+    outs = [rig.step() for _ in range(50)]
+    assert all(same(r, d) for r, d in outs) and np.array_equal(rig.ref.ctl.sp, rig.dut.ctl.sp)
+
+
+def test_a_withdrawn_offer_is_never_sent() -> None:
+    slot = OfferSlot.create()
+    try:
+        slot.offer(1, 4004, 0, 10**18, b"<Sen>one</Sen>")
+        assert slot.withdraw(1) is False  # withdrawn before the packet
+        assert slot.take(4004, 0, 0) is None
+        slot.offer(2, 4008, 0, 1_000, b"<Sen>two</Sen>")
+        assert slot.take(4012, 0, 0) is None  # another packet
+        assert slot.take(4008, 1, 0) is None  # the robot counted a late reply since
+        assert slot.take(4008, 0, 1_001) is None  # past the deadline
+        assert slot.take(4008, 0, 1_000) == (2, b"<Sen>two</Sen>")
+        assert slot.take(4008, 0, 1_000) is None  # once
+        assert slot.withdraw(2) is True  # too late: it was sent
+        assert slot.withdraw(1) is False  # an old number is nothing to withdraw
+        with pytest.raises(ValueError, match="does not fit"):
+            slot.offer(3, 4012, 0, 0, b"x" * 5000)
+    finally:
+        slot.close()
