@@ -313,7 +313,7 @@ def bench_daemon(work: Path, args: argparse.Namespace, bound_s: float) -> dict[s
         stack.enter_context(cell)
         lead = args.prepare_lead_ms
         config: dict[str, Any] = {"rt": {"hold_cpu_awake": args.cpu_awake == "held"}}
-        config["rsi"] = {"rehearse": args.rehearse == "on"}
+        config["rsi"] = {"rehearse": args.rehearse == "on", "wire_process": args.wire == "process"}
         if lead is not None:
             config["rsi"]["prepare_lead_ms"] = lead
         daemon = DaemonProcess(
@@ -435,6 +435,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--rehearse", choices=("on", "off"), default="on", help="the daemon's rsi.rehearse (default on)"
     )
     parser.add_argument(
+        "--wire",
+        choices=("process", "loop"),
+        default="process",
+        help="process: the daemon's prepared replies go out from its wire process (rsi.wire_process, "
+        "the default); loop: its event loop reads the socket",
+    )
+    parser.add_argument(
         "--cpus",
         choices=("shared", "split"),
         default="shared",
@@ -465,6 +472,7 @@ def run(args: argparse.Namespace) -> int:
         "sched": f"SCHED_FIFO {FIFO_SENSOR} (robot {FIFO_ROBOT})" if args.fifo else "SCHED_OTHER",
         "cpu_awake": args.cpu_awake,
         "cpus": _cpus_text(cpu_split(args)),
+        "wire": args.wire,
         "command": "rtctl bench cycle "
         + " ".join(sys.argv[3:] if sys.argv[1:3] == ["bench", "cycle"] else []),
     }
@@ -492,7 +500,8 @@ def run(args: argparse.Namespace) -> int:
         f"{m['nproc']} × {m['cpu']}, kernel {m['kernel']}, Python {m['python']}, loop {args.loop}, "
         f"{info['sched']}, "
         + ("CPUs held awake" if info["cpu_awake"] == "held" else "CPUs free to sleep")
-        + f", {info['cpus']}"
+        + f", {info['cpus']}, the daemon's replies from its "
+        + ("wire process" if args.wire == "process" else "event loop")
     )
     print(f"load: {info['load'] or 'none added'}; loadavg before {info['loadavg_before']}")
     print(format_table(results))
