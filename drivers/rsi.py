@@ -281,9 +281,12 @@ class RsiLink:
         withdraws it (a command, an alarm) comes after that packet, as it did in time."""
         if self.wire_state != "process":
             return
-        assert self._slot is not None and self._forwards is not None
-        if not self._slot.withdraw(seq):
+        slot, forwards = self._slot, self._forwards
+        assert slot is not None and forwards is not None
+        if not slot.withdraw():
             return
+        # The wire holds it: it sent it (the forward says so), or it gives it back (the packet it
+        # had been read for did not fit it after all).
         for queued in self._backlog:
             if queued.answered and queued.seq == seq:
                 self._backlog.remove(queued)
@@ -291,8 +294,10 @@ class RsiLink:
                 return
         deadline = time.monotonic() + WIRE_FORWARD_TIMEOUT_S
         while (left := deadline - time.monotonic()) > 0:
-            if not select.select([self._forwards], [], [], left)[0]:
-                break
+            if slot.reclaim():
+                break  # given back: withdrawn
+            if forwards.fileno() not in select.select([forwards.fileno(), slot.token_fd], [], [], left)[0]:
+                continue
             try:
                 f = self._read_forward()
             except BlockingIOError:
@@ -301,13 +306,15 @@ class RsiLink:
                 return  # the wire is gone (_wire_lost has said so)
             if f.answered and f.seq == seq:
                 self._dispatch(f)
-                if self._backlog:
-                    asyncio.get_running_loop().call_soon(self._on_forwards)
-                return
+                break
             self._backlog.append(f)  # earlier datagrams: in order, once this one is booked
-        self._wire_lost(
-            f"it sent offer {seq} but did not forward its packet within {WIRE_FORWARD_TIMEOUT_S} s"
-        )
+        else:
+            self._wire_lost(
+                f"it took offer {seq} but neither forwarded its packet nor gave it back within "
+                f"{WIRE_FORWARD_TIMEOUT_S} s"
+            )
+        if self._backlog:
+            asyncio.get_running_loop().call_soon(self._on_forwards)
 
     def _read_forward(self) -> Forward | None:
         assert self._forwards is not None
@@ -371,7 +378,7 @@ class RsiLink:
         loop.remove_reader(self._forwards)
         self._sock.setblocking(False)
         loop.add_reader(self._sock, self._on_readable)
-        self._stop_wire()
+        self._stop_wire(kill=True)  # at once: the robot's packets are this loop's to answer now
         if self.on_wire_lost is not None:
             self.on_wire_lost(msg)
 
@@ -392,7 +399,7 @@ class RsiLink:
         assert self._sock is not None
         self._slot = OfferSlot.create()
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        fds = (self._sock.fileno(), theirs.fileno(), self._slot.fd)
+        fds = (self._sock.fileno(), theirs.fileno(), self._slot.fd, self._slot.token_fd)
         argv = [*command, *(str(fd) for fd in fds), self.robot_address, str(self.max_datagram_bytes)]
         try:
             self._wire = subprocess.Popen(argv, pass_fds=fds, stdin=subprocess.DEVNULL)
@@ -407,10 +414,13 @@ class RsiLink:
         self.wire_state = "process"
         log.info("RSI wire process %d answers the prepared replies", self._wire.pid)
 
-    def _stop_wire(self) -> None:
+    def _stop_wire(self, kill: bool = False) -> None:
         w, self._wire = self._wire, None
         if w is not None and w.poll() is None:
-            w.terminate()
+            if kill:
+                w.kill()
+            else:
+                w.terminate()
             try:
                 w.wait(WIRE_STOP_TIMEOUT_S)
             except subprocess.TimeoutExpired:

@@ -12,18 +12,19 @@ or not, with its receive and send times.  The daemon does all the rest, as it di
 in its own loop: the bookkeeping of an answered packet, and everything about one not answered
 (fallbacks, "stay still" for a malformed one, the counters) (drivers/rsi.py).
 
-The slot is shared memory guarded by a POSIX record lock (``lockf``): the wire takes an offer
-and the daemon withdraws one (a command, an alarm: Controller._drop_prepared) under the lock, so
-exactly one of them wins.  When the wire won, its packet's forward is on its way, and the daemon
-reads it before it goes on (RsiLink.withdraw).
+The offer is a reply in shared memory and a token (an ``eventfd`` that counts 1 while an offer
+is open).  Whoever reads the token owns the offer: the wire to send it, the daemon to withdraw it
+(a command, an alarm: Controller._drop_prepared).  The kernel hands it to exactly one of them,
+and neither ever waits for the other: not a lock the daemon holds, which a thread of the
+daemon's holding its GIL could keep the wire waiting on for milliseconds.  When the wire won, its
+packet's forward is on its way, and the daemon reads it before it goes on (RsiLink.withdraw).
 
-``python -m rtctl.drivers.rsi_wire UDP_FD FORWARD_FD SLOT_FD ROBOT_ADDRESS MAX_BYTES`` runs it
+``python -m rtctl.drivers.rsi_wire UDP_FD FORWARD_FD SLOT_FD TOKEN_FD ROBOT_ADDRESS MAX_BYTES`` runs it
 without real-time settings (the tests); the daemon starts it through rtctl.runtime.wire.
 """
 
 from __future__ import annotations
 
-import fcntl
 import mmap
 import os
 import signal
@@ -37,9 +38,8 @@ from rtctl.drivers.rsi_protocol import fast_head
 from rtctl.errors import ProtocolError
 
 SLOT_BYTES = 4096
-_HEAD = struct.Struct("<IIqqqq")  # state, reply length, offer number, IPOC, Delay, deadline (ns)
+_HEAD = struct.Struct("<Iqqqq")  # reply length, offer number, IPOC, Delay, deadline (ns)
 _REPLY_AT = 64
-EMPTY, READY, TAKEN = 0, 1, 2
 
 # A forward: answered?, offer number, rx and tx times (ns, CLOCK_MONOTONIC), datagrams the wire
 # could not forward so far, the sender's port and the length of its address; then the address
@@ -49,60 +49,70 @@ RECV_BYTES = 65536  # a whole UDP datagram: the daemon judges an oversized one, 
 
 
 class OfferSlot:
-    """One prepared reply, shared between the daemon (``offer``, ``withdraw``) and the wire
-    (``take``).  ``create()`` makes it; the wire opens the same memory from the fd it inherits."""
+    """One prepared reply, shared between the daemon (``offer``, ``withdraw``, ``reclaim``) and
+    the wire (``take``).  ``create()`` makes it; the wire opens it from the fds it inherits.
 
-    def __init__(self, fd: int) -> None:
-        self.fd = fd
+    The daemon writes an offer only while none is open (the last one booked or withdrawn), and
+    the wire reads one only once it holds the token, so neither reads what the other is writing;
+    the token's system calls order the memory between the two processes.
+    """
+
+    def __init__(self, fd: int, token_fd: int) -> None:
+        self.fd, self.token_fd = fd, token_fd
         self._mem = mmap.mmap(fd, SLOT_BYTES)
 
     @classmethod
     def create(cls) -> OfferSlot:
         fd = os.memfd_create("rtctl-rsi-offer", 0)
         os.ftruncate(fd, SLOT_BYTES)
-        return cls(fd)
+        return cls(fd, os.eventfd(0, os.EFD_NONBLOCK))
 
     def close(self) -> None:
         self._mem.close()
         os.close(self.fd)
+        os.close(self.token_fd)
 
     def offer(self, seq: int, ipoc: int, delay: int, deadline_ns: int, reply: bytes) -> None:
         """The reply for the packet with this IPOC and Delay, if it comes by ``deadline_ns``."""
         if len(reply) > SLOT_BYTES - _REPLY_AT:
             raise ValueError(f"a reply of {len(reply)} bytes does not fit the offer slot")
-        fcntl.lockf(self.fd, fcntl.LOCK_EX)
-        try:
-            self._mem[_REPLY_AT : _REPLY_AT + len(reply)] = reply
-            _HEAD.pack_into(self._mem, 0, READY, len(reply), seq, ipoc, delay, deadline_ns)
-        finally:
-            fcntl.lockf(self.fd, fcntl.LOCK_UN)
+        self._mem[_REPLY_AT : _REPLY_AT + len(reply)] = reply
+        _HEAD.pack_into(self._mem, 0, len(reply), seq, ipoc, delay, deadline_ns)
+        os.eventfd_write(self.token_fd, 1)  # open: from now on the wire may take it
 
-    def withdraw(self, seq: int) -> bool:
-        """Offer ``seq`` is not to be sent.  False: it was not (it never will be); True: the wire
-        took it first, and the packet it answered is being forwarded."""
-        fcntl.lockf(self.fd, fcntl.LOCK_EX)
+    def withdraw(self) -> bool:
+        """The open offer is not to be sent.  False: it will not be; True: the wire holds it, and
+        either sent it (its packet's forward follows) or gives it back (``reclaim``)."""
+        return not self.reclaim()
+
+    def reclaim(self) -> bool:
+        """Take the token back if it is there (withdrawn: the wire will not send the offer)."""
         try:
-            state, _n, s = _HEAD.unpack_from(self._mem, 0)[:3]
-            if s != seq:
-                return False
-            if state == READY:
-                struct.pack_into("<I", self._mem, 0, EMPTY)
-            return state == TAKEN
-        finally:
-            fcntl.lockf(self.fd, fcntl.LOCK_UN)
+            os.eventfd_read(self.token_fd)
+        except BlockingIOError:
+            return False
+        return True
 
     def take(self, ipoc: int, delay: int, t_rx_ns: int) -> tuple[int, bytes] | None:
-        """The wire's side: (offer number, reply) if the offer fits this packet; it is then
-        marked taken and is the wire's to send."""
-        fcntl.lockf(self.fd, fcntl.LOCK_EX)
+        """The wire's side: (offer number, reply) if the open offer fits this packet; it is then
+        the wire's to send, and no one else's."""
+        if not self._fits(ipoc, delay, t_rx_ns):
+            return None  # not for this packet: the token stays where it is
         try:
-            state, n, seq, o_ipoc, o_delay, deadline = _HEAD.unpack_from(self._mem, 0)
-            if state != READY or ipoc != o_ipoc or delay != o_delay or t_rx_ns > deadline:
-                return None
-            struct.pack_into("<I", self._mem, 0, TAKEN)
-            return seq, self._mem[_REPLY_AT : _REPLY_AT + n]
-        finally:
-            fcntl.lockf(self.fd, fcntl.LOCK_UN)
+            os.eventfd_read(self.token_fd)
+        except BlockingIOError:
+            return None  # no open offer (withdrawn, or not made yet)
+        # Read again now that it is ours: what was read before the token may have been the
+        # last offer's, or the next one's being written.
+        if not self._fits(ipoc, delay, t_rx_ns):
+            os.eventfd_write(self.token_fd, 1)  # not ours to send: back to the daemon
+            return None
+        n, seq = _HEAD.unpack_from(self._mem, 0)[:2]
+        return seq, self._mem[_REPLY_AT : _REPLY_AT + n]
+
+    def _fits(self, ipoc: int, delay: int, t_rx_ns: int) -> bool:
+        _n, _seq, o_ipoc, o_delay, deadline = _HEAD.unpack_from(self._mem, 0)
+        return ipoc == o_ipoc and delay == o_delay and t_rx_ns <= deadline
 
 
 @dataclass(frozen=True, slots=True)
@@ -180,16 +190,16 @@ def serve(
 
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
-    if len(args) != 5:
-        print("usage: rsi_wire UDP_FD FORWARD_FD SLOT_FD ROBOT_ADDRESS MAX_BYTES", file=sys.stderr)
+    if len(args) != 6:
+        print("usage: rsi_wire UDP_FD FORWARD_FD SLOT_FD TOKEN_FD ROBOT_ADDRESS MAX_BYTES", file=sys.stderr)
         return 2
-    udp_fd, fwd_fd, slot_fd = (int(a) for a in args[:3])
+    udp_fd, fwd_fd, slot_fd, token_fd = (int(a) for a in args[:4])
     # The daemon stops it with SIGTERM; and it must not outlive a daemon that died without.
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     _exit_with_parent()
     udp = socket.socket(fileno=udp_fd)
     forward = socket.socket(fileno=fwd_fd)
-    return serve(udp, forward, OfferSlot(slot_fd), args[3], int(args[4]))
+    return serve(udp, forward, OfferSlot(slot_fd, token_fd), args[4], int(args[5]))
 
 
 def _exit_with_parent() -> None:

@@ -37,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--priority", type=int, default=0, help="SCHED_FIFO priority (0: leave as inherited)")
     ap.add_argument("--cpus", default="", help="CPU affinity, comma-separated")
     ap.add_argument("--lock-memory", action="store_true")
-    ap.add_argument("wire", nargs=5, help="UDP_FD FORWARD_FD SLOT_FD ROBOT_ADDRESS MAX_BYTES")
+    ap.add_argument("wire", nargs=6, help="UDP_FD FORWARD_FD SLOT_FD TOKEN_FD ROBOT_ADDRESS MAX_BYTES")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="rtctl wire: %(message)s")
     if args.cpus:

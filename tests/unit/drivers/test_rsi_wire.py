@@ -5,8 +5,10 @@ comes after the send books the packet first; and when the wire dies, the link an
 from __future__ import annotations
 
 import asyncio
+import os
 import socket
 import sys
+import threading
 import time
 from collections.abc import AsyncIterator
 
@@ -190,3 +192,38 @@ async def test_when_the_wire_process_dies_the_link_answers_the_robot_itself(
         reply = await ask(robot, link.bound_port, ipoc)
         assert f"<IPOC>{ipoc}</IPOC>".encode() in reply and b'X="0.02000"' in reply
     assert handler.ipocs == [4711, 4715]
+
+
+async def test_an_offer_the_wire_gives_back_is_withdrawn(
+    rig: tuple[RsiLink, Prep, Handler, socket.socket],
+) -> None:
+    """The wire read the token for a packet the offer turned out not to fit, and gives it back
+    while the link waits: the withdrawal ends there, nothing booked, and the offer stays unsent."""
+    link, prep, _handler, robot = rig
+    link.offer(5, 4711, 0, FAR_NS, BUILDER.build(4711, OFFERED))
+    assert link._slot is not None
+    token = link._slot.token_fd
+    os.eventfd_read(token)  # as the wire does before it reads the offer again
+    giver = threading.Timer(0.02, os.eventfd_write, (token, 1))
+    giver.start()
+    t0 = time.monotonic()
+    link.withdraw(5)
+    assert 0.015 < time.monotonic() - t0 < 0.5 and link.wire_state == "process"
+    giver.join()
+    reply = await ask(robot, link.bound_port, 4711)
+    assert b'X="0.02000"' in reply and prep.took == []  # the handler's: the offer was withdrawn
+
+
+async def test_a_wire_that_keeps_an_offer_without_a_word_is_given_up(
+    rig: tuple[RsiLink, Prep, Handler, socket.socket],
+) -> None:
+    link, _prep, handler, robot = rig
+    lost: list[str] = []
+    link.on_wire_lost = lost.append
+    link.offer(5, 4711, 0, FAR_NS, BUILDER.build(4711, OFFERED))
+    assert link._slot is not None
+    os.eventfd_read(link._slot.token_fd)  # "taken", and then nothing: neither forward nor give-back
+    link.withdraw(5)
+    assert link.wire_state == "lost" and "neither forwarded its packet nor gave it back" in lost[0]
+    reply = await ask(robot, link.bound_port, 4715)
+    assert b'X="0.02000"' in reply and handler.ipocs == [4715]

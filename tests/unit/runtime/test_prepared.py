@@ -90,7 +90,7 @@ class Wire:
         return True
 
     def withdraw(self, seq: int) -> None:
-        if self.slot.withdraw(seq):
+        if self.slot.withdraw():
             assert self.unbooked is not None and self.unbooked[0] == seq
             self.book()
 
@@ -420,7 +420,7 @@ def test_a_withdrawn_offer_is_never_sent() -> None:
     slot = OfferSlot.create()
     try:
         slot.offer(1, 4004, 0, 10**18, b"<Sen>one</Sen>")
-        assert slot.withdraw(1) is False  # withdrawn before the packet
+        assert slot.withdraw() is False  # withdrawn before the packet: it will not be sent
         assert slot.take(4004, 0, 0) is None
         slot.offer(2, 4008, 0, 1_000, b"<Sen>two</Sen>")
         assert slot.take(4012, 0, 0) is None  # another packet
@@ -428,8 +428,8 @@ def test_a_withdrawn_offer_is_never_sent() -> None:
         assert slot.take(4008, 0, 1_001) is None  # past the deadline
         assert slot.take(4008, 0, 1_000) == (2, b"<Sen>two</Sen>")
         assert slot.take(4008, 0, 1_000) is None  # once
-        assert slot.withdraw(2) is True  # too late: it was sent
-        assert slot.withdraw(1) is False  # an old number is nothing to withdraw
+        assert slot.withdraw() is True  # too late: the wire has it
+        assert slot.reclaim() is False  # and does not give it back: it sent it
         with pytest.raises(ValueError, match="does not fit"):
             slot.offer(3, 4012, 0, 0, b"x" * 5000)
     finally:
