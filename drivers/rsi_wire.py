@@ -98,9 +98,7 @@ class OfferSlot:
         the wire's to send, and no one else's."""
         if not self._fits(ipoc, delay, t_rx_ns):
             return None  # not for this packet: the token stays where it is
-        try:
-            os.eventfd_read(self.token_fd)
-        except BlockingIOError:
+        if not self.reclaim():
             return None  # no open offer (withdrawn, or not made yet)
         # Read again now that it is ours: what was read before the token may have been the
         # last offer's, or the next one's being written.

@@ -186,9 +186,14 @@ class ReplyPreparer:
             return "delay"
         if self.ctl.generation != p.generation:
             return "changed"
-        if t_rx_ns > p.t_due_ns + self.cycle_ns // 2:
+        if t_rx_ns > self._deadline_ns(p.t_due_ns):
             return "stale"
         return None
+
+    def _deadline_ns(self, t_due_ns: int) -> int:
+        """The last arrival a prepared reply is still sent to (after it: ``stale``), by this side
+        and by the wire alike."""
+        return t_due_ns + self.cycle_ns // 2
 
     def _observe(self, ipoc: int, t_rx_ns: int) -> None:
         """The phase: when this packet came, smoothed (the robot's clock is steady, the
@@ -231,7 +236,7 @@ class ReplyPreparer:
         self._reply = self.builder.build(ipoc, p.out)
         if self.offers is not None:
             self._seq += 1
-            if self.offers.offer(self._seq, ipoc, p.delay, due_ns + self.cycle_ns // 2, self._reply):
+            if self.offers.offer(self._seq, ipoc, p.delay, self._deadline_ns(due_ns), self._reply):
                 self._open = self._seq
                 return  # the wire warms nothing of this process's: nothing to rehearse
         if self.rehearse is not None:
