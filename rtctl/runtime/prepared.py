@@ -17,7 +17,7 @@ A prepared reply is not used, and the packet's reply is computed on arrival as b
 - ``ipoc``: its IPOC is not the one expected (a packet lost on the way, a new RSI session);
 - ``delay``: the robot counted a late reply since (C is not what the reply assumed);
 - ``changed``: a command or an alarm since the preparation;
-- ``stale``: it came more than half a cycle after it was due;
+- ``stale``: it came more than a whole cycle after it was due;
 - ``joint``, ``retract``: not prepared in joint mode or during a spindle-fault retract;
 - ``repeat``: the IPOC of the packet before (a duplicated datagram): answered "stay still", and
   the reply prepared for the next packet is kept for it.
@@ -186,14 +186,24 @@ class ReplyPreparer:
             return "delay"
         if self.ctl.generation != p.generation:
             return "changed"
-        if t_rx_ns > self._deadline_ns(p.t_due_ns):
+        if t_rx_ns > self._deadline_ns(p):
             return "stale"
         return None
 
-    def _deadline_ns(self, t_due_ns: int) -> int:
+    def _deadline_ns(self, p: Prepared) -> int:
         """The last arrival a prepared reply is still sent to (after it: ``stale``), by this side
-        and by the wire alike."""
-        return t_due_ns + self.cycle_ns // 2
+        and by the wire alike.
+
+        A packet that comes late does not make its reply wrong: the reply is for the robot's
+        instant, its IPOC, whenever the packet reaches us.  The tracker's staleness limit, too, is
+        judged on the robot's clock (ToolPoseSource.age_ms), which a late packet does not move on:
+        the sample's age judged at the due time is its age at the packet.  Computing the reply
+        afresh, on a loop that was held up with the packet, is what would make it late.  So the
+        window is a whole cycle.  Later than that, the next packet was due too: the robot or this
+        host stalled for longer than the cycle the reply was made for, and the reply is computed
+        on what is known then.
+        """
+        return p.t_due_ns + self.cycle_ns
 
     def _observe(self, ipoc: int, t_rx_ns: int) -> None:
         """The phase: when this packet came, smoothed (the robot's clock is steady, the
@@ -227,8 +237,7 @@ class ReplyPreparer:
         if self._t_est_ns is None or self._last_ipoc is None:
             return
         ipoc = self._last_ipoc + self.ctl.cfg.rsi.cycle_ms
-        due_ns = self._t_est_ns + self.cycle_ns
-        p = self.ctl.prepare(ipoc, due_ns)
+        p = self.ctl.prepare(ipoc, self._t_est_ns + self.cycle_ns)
         if isinstance(p, str):
             self._not_prepared = p
             return
@@ -236,7 +245,7 @@ class ReplyPreparer:
         self._reply = self.builder.build(ipoc, p.out)
         if self.offers is not None:
             self._seq += 1
-            if self.offers.offer(self._seq, ipoc, p.delay, self._deadline_ns(due_ns), self._reply):
+            if self.offers.offer(self._seq, ipoc, p.delay, self._deadline_ns(p), self._reply):
                 self._open = self._seq
                 return  # the wire warms nothing of this process's: nothing to rehearse
         if self.rehearse is not None:

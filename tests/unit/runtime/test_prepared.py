@@ -255,7 +255,7 @@ def test_every_fallback_gives_the_packet_the_reply_it_would_have_got(mode: str) 
         assert rig.kinds[n + 1] == "prepared" and same(r, d), (kind, "after")
 
     check("early", prepare=False)  # the packet came before the timer fired
-    check("stale", late_ns=3_000_000)  # 3 ms past due: prepared 4 ms before it came
+    check("stale", late_ns=4_500_000)  # more than a cycle past due: prepared 5.5 ms before it came
     check("ipoc", ipoc_step=8)  # a packet lost on the way
 
     def robot_counts_a_late_reply(_ctl: Controller) -> None:
@@ -269,6 +269,43 @@ def test_every_fallback_gives_the_packet_the_reply_it_would_have_got(mode: str) 
     counts = reply_counts(rig.prep.counts, rig.dut.ctl.stats.cycles)
     assert set(counts) == set(KINDS) and sum(counts.values()) == rig.dut.ctl.stats.cycles
     assert [counts[k] for k in ("early", "stale", "ipoc", "delay", "changed")] == [1, 1, 1, 1, 2]
+
+
+@pytest.mark.parametrize("wire", [False, True])
+def test_a_packet_up_to_a_cycle_late_gets_its_prepared_reply(wire: bool) -> None:
+    """The robot's instant is its IPOC, not our arrival time: a reply computed afresh for a late
+    packet would be the same reply, only later (the reference computes it on arrival)."""
+    rig = Rig(wire=wire)
+    rig.into_the_cut()
+    sent = "wire" if wire else "prepared"
+    for late_ns, kind in ((2_500_000, sent), (4_000_000, sent), (4_000_001, "stale")):
+        r, d = rig.step(late_ns=late_ns)
+        assert rig.kinds[-1] == kind and same(r, d), late_ns
+        assert np.any(np.array(d) != 0)  # cutting: the reply moves the robot
+        r, d = rig.step()  # on the robot's grid again: the phase starts afresh from it
+        assert rig.kinds[-1] == sent and same(r, d)
+
+
+@pytest.mark.parametrize("wire", [False, True])
+@pytest.mark.parametrize(("blind", "late_ns"), [(3, 1_000_000), (3, 3_900_000), (4, 1_000_000)])
+def test_a_late_packet_at_the_staleness_limit_gets_the_reply_computed_on_its_arrival(
+    wire: bool, blind: int, late_ns: int
+) -> None:
+    """The tracker's staleness limit (20 ms) is judged on the robot's clock, which a late packet
+    does not move on: a sample 20 ms old at the due time steers the packet still, however late
+    within the cycle it comes, and one 24 ms old holds the robot, as the reference (computing on
+    arrival) does.  Judged by the wall clock, the prepared reply would steer where the
+    reference holds."""
+    rig = Rig(wire=wire)
+    assert rig.dut.ctl.cfg.limits.tracker_stale_ms == 20.0
+    rig.into_the_cut()
+    rig.step()  # the last samples, 4 ms before this packet
+    for _ in range(blind):  # no samples: 8, 12, 16 (and 20) ms old at these packets
+        assert same(*rig.step(samples=False))
+    r, d = rig.step(samples=False, late_ns=late_ns)  # 20 (24) ms old at its due time
+    assert rig.kinds[-1] == ("wire" if wire else "prepared") and same(r, d)
+    held = State.HOLD if blind == 4 else State.RUNNING
+    assert rig.dut.ctl.state is held and rig.ref.ctl.state is held
 
 
 def test_a_prepared_reply_the_robot_got_too_late_is_undone_like_one_computed_on_arrival() -> None:
@@ -383,7 +420,7 @@ def test_with_the_wire_what_it_cannot_send_gets_the_reply_it_would_have_got(mode
         assert rig.kinds[n + 1] == "wire" and same(r, d), (kind, "after")
 
     check("early", prepare=False)
-    check("stale", late_ns=3_000_000)  # the wire's own deadline: half a cycle past due
+    check("stale", late_ns=4_500_000)  # the wire's own deadline: a whole cycle past due
     check("ipoc", ipoc_step=8)
 
     def robot_counts_a_late_reply(_ctl: Controller) -> None:
