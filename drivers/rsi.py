@@ -140,6 +140,7 @@ class RsiLink:
         self.wire_command = wire_command
         self.wire_state = "off"  # "off": this loop reads the socket; "process"; "lost": read here again
         self.wire_dropped = 0  # datagrams the wire could not forward (this side not reading)
+        self.wire_rehearsed = 0  # datagrams whose check the wire rehearsed before they came
         self.on_wire_lost: Callable[[str], None] | None = None  # e.g. to raise an alarm
         self._sock: socket.socket | None = None  # the socket, when the wire shares it
         self._wire: subprocess.Popen[bytes] | None = None
@@ -350,6 +351,7 @@ class RsiLink:
 
     def _dispatch(self, f: Forward) -> None:
         self.wire_dropped = max(self.wire_dropped, f.dropped)
+        self.wire_rehearsed += f.rehearsed
         if not f.answered:
             self._on_datagram(f.data, f.addr, f.t_rx_ns)
             return

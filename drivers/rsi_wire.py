@@ -19,14 +19,16 @@ and neither ever waits for the other: not a lock the daemon holds, which a threa
 daemon's holding its GIL could keep the wire waiting on for milliseconds.  When the wire won, its
 packet's forward is on its way, and the daemon reads it before it goes on (RsiLink.withdraw).
 
-``python -m rtctl.drivers.rsi_wire UDP_FD FORWARD_FD SLOT_FD TOKEN_FD ROBOT_ADDRESS MAX_BYTES`` runs it
-without real-time settings (the tests); the daemon starts it through rtctl.runtime.wire.
+``python -m rtctl.drivers.rsi_wire [--rehearse] UDP_FD FORWARD_FD SLOT_FD TOKEN_FD ROBOT_ADDRESS
+MAX_BYTES`` runs it without real-time settings (the tests); the daemon starts it through
+rtctl.runtime.wire.
 """
 
 from __future__ import annotations
 
 import mmap
 import os
+import select
 import signal
 import socket
 import struct
@@ -41,10 +43,10 @@ SLOT_BYTES = 4096
 _HEAD = struct.Struct("<Iqqqq")  # reply length, offer number, IPOC, Delay, deadline (ns)
 _REPLY_AT = 64
 
-# A forward: answered?, offer number, rx and tx times (ns, CLOCK_MONOTONIC), datagrams the wire
-# could not forward so far, the sender's port and the length of its address; then the address
-# and the datagram.
-_FORWARD = struct.Struct("<BqqqIHB")
+# A forward: answered?, rehearsed?, offer number, rx and tx times (ns, CLOCK_MONOTONIC), datagrams
+# the wire could not forward so far, the sender's port and the length of its address; then the
+# address and the datagram.
+_FORWARD = struct.Struct("<BBqqqIHB")
 RECV_BYTES = 65536  # a whole UDP datagram: the daemon judges an oversized one, not the wire
 
 
@@ -118,6 +120,7 @@ class Forward:
     """A datagram as the wire received it, and whether it answered it."""
 
     answered: bool
+    rehearsed: bool  # the wire rehearsed the check for it (serve's ``rehearse``)
     seq: int  # the offer it answered with (answered only)
     t_rx_ns: int
     t_tx_ns: int  # after the wire's sendto (answered only)
@@ -127,19 +130,33 @@ class Forward:
 
 
 def pack_forward(
-    answered: bool, seq: int, t_rx_ns: int, t_tx_ns: int, dropped: int, addr: object, data: bytes
+    answered: bool,
+    seq: int,
+    t_rx_ns: int,
+    t_tx_ns: int,
+    dropped: int,
+    addr: object,
+    data: bytes,
+    rehearsed: bool = False,
 ) -> bytes:
     host, port = _host_port(addr)
     h = host.encode("ascii", "replace")[:255]
-    return _FORWARD.pack(answered, seq, t_rx_ns, t_tx_ns, dropped, port, len(h)) + h + data
+    return _FORWARD.pack(answered, rehearsed, seq, t_rx_ns, t_tx_ns, dropped, port, len(h)) + h + data
 
 
 def unpack_forward(msg: bytes) -> Forward:
-    answered, seq, t_rx, t_tx, dropped, port, n = _FORWARD.unpack_from(msg)
+    answered, rehearsed, seq, t_rx, t_tx, dropped, port, n = _FORWARD.unpack_from(msg)
     at = _FORWARD.size
-    return Forward(
-        bool(answered), seq, t_rx, t_tx, dropped, (msg[at : at + n].decode("ascii"), port), msg[at + n :]
-    )
+    addr = (msg[at : at + n].decode("ascii"), port)
+    return Forward(bool(answered), bool(rehearsed), seq, t_rx, t_tx, dropped, addr, msg[at + n :])
+
+
+def _rehearse(sample: bytes, slot: OfferSlot) -> None:
+    """What the next packet runs before its send, on a packet the check accepted before: the
+    check, and the read of the offer (not of its token)."""
+    head = fast_head(sample)
+    if head is not None:
+        slot._fits(head[0], head[1], time.monotonic_ns())
 
 
 def _host_port(addr: object) -> tuple[str, int]:
@@ -149,15 +166,38 @@ def _host_port(addr: object) -> tuple[str, int]:
 
 
 def serve(
-    udp: socket.socket, forward: socket.socket, slot: OfferSlot, robot_address: str, max_bytes: int
+    udp: socket.socket,
+    forward: socket.socket,
+    slot: OfferSlot,
+    robot_address: str,
+    max_bytes: int,
+    rehearse: bool = False,
 ) -> int:
     """Answer the robot's packets from the slot and forward every datagram, until the daemon
-    closes its end of ``forward`` (or a signal ends the process)."""
+    closes its end of ``forward`` (or a signal ends the process).
+
+    ``rehearse``: between packets, once the daemon's offer is there (its token readable), run the
+    packet's check and the offer's read on a packet the robot sent before and throw the result
+    away, so that the next packet finds that code and data in the CPU's caches.  Between packets
+    the daemon's own work (and on a VM, other guests) evicts them, and the check of a packet from
+    cold caches took 32-48 µs where it takes 8-12 µs warm (2026-12-22).  The wait for the offer
+    is a ``poll`` on the socket and the token together, so a packet that comes first is read at
+    once; the rehearsal never reads the token, so it never takes the offer.
+    """
     udp.setblocking(True)  # the daemon only sends on it, each send MSG_DONTWAIT (drivers/rsi.py)
     buf = bytearray(RECV_BYTES)
     view = memoryview(buf)
     dropped = 0
+    sample = b""  # the first datagram of the robot's the check accepted: what is rehearsed on
+    poller = select.poll()
+    poller.register(udp.fileno(), select.POLLIN)
+    poller.register(slot.token_fd, select.POLLIN)
+    udp_fd = udp.fileno()
     while True:
+        rehearsed = False
+        if rehearse and sample and all(fd != udp_fd for fd, _ in poller.poll()):
+            _rehearse(sample, slot)  # the offer came before the packet: warm up for it
+            rehearsed = True
         n, addr = udp.recvfrom_into(buf)
         t_rx = time.monotonic_ns()
         data = bytes(view[:n])
@@ -167,6 +207,8 @@ def serve(
                 head = fast_head(data)
             except ProtocolError:
                 head = None  # the daemon names what is wrong with it
+            if head is not None and not sample:
+                sample = data
             # An offer is taken once: a repeated datagram finds it taken, and is the daemon's.
             offer = None if head is None else slot.take(head[0], head[1], t_rx)
             if offer is not None:
@@ -177,7 +219,7 @@ def serve(
                     print(f"rsi wire: sendto failed: {exc}", file=sys.stderr, flush=True)
                 t_tx = time.monotonic_ns()
                 answered = True
-        msg = pack_forward(answered, seq, t_rx, t_tx, dropped, addr, data)
+        msg = pack_forward(answered, seq, t_rx, t_tx, dropped, addr, data, rehearsed)
         try:
             forward.send(msg, socket.MSG_DONTWAIT)
         except BlockingIOError:
@@ -188,8 +230,13 @@ def serve(
 
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
+    rehearse = bool(args) and args[0] == "--rehearse"
+    args = args[1:] if rehearse else args
     if len(args) != 6:
-        print("usage: rsi_wire UDP_FD FORWARD_FD SLOT_FD TOKEN_FD ROBOT_ADDRESS MAX_BYTES", file=sys.stderr)
+        print(
+            "usage: rsi_wire [--rehearse] UDP_FD FORWARD_FD SLOT_FD TOKEN_FD ROBOT_ADDRESS MAX_BYTES",
+            file=sys.stderr,
+        )
         return 2
     udp_fd, fwd_fd, slot_fd, token_fd = (int(a) for a in args[:4])
     # The daemon stops it with SIGTERM; and it must not outlive a daemon that died without.
@@ -197,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     _exit_with_parent()
     udp = socket.socket(fileno=udp_fd)
     forward = socket.socket(fileno=fwd_fd)
-    return serve(udp, forward, OfferSlot(slot_fd, token_fd), args[4], int(args[5]))
+    return serve(udp, forward, OfferSlot(slot_fd, token_fd), args[4], int(args[5]), rehearse)
 
 
 def _exit_with_parent() -> None:

@@ -47,7 +47,8 @@ class RsiConfig:
     # has been checked (rtctl/runtime/prepared.py, docs/control.md); 0: computed on arrival.
     prepare_lead_ms: float = 1.0
     # Once the reply is prepared, run the packet check on a packet the robot sent, so that the
-    # next one finds its code in the CPU's caches (drivers/rsi.py, RsiLink.rehearse).
+    # next one finds its code in the CPU's caches (drivers/rsi.py, RsiLink.rehearse; with the
+    # wire process, the wire does it once it sees the offer: drivers/rsi_wire.py, serve).
     rehearse: bool = True
     # Send the prepared replies from a process of their own, which waits for nothing but the
     # robot (drivers/rsi_wire.py, rtctl/runtime/wire.py); false: this process's event loop reads

@@ -16,9 +16,12 @@ from rtctl.drivers import rsi_wire
 from rtctl.runtime.rt import RtConfig, freeze_gc, lock_memory, set_affinity, set_fifo
 
 
-def command(rt: RtConfig) -> list[str]:
-    """The command the link starts the wire process with (it appends the fds and the robot)."""
+def command(rt: RtConfig, rehearse: bool = False) -> list[str]:
+    """The command the link starts the wire process with (it appends the fds and the robot);
+    ``rehearse``: rsi.rehearse (drivers/rsi_wire.py, serve)."""
     argv = [sys.executable, "-m", "rtctl.runtime.wire"]
+    if rehearse:
+        argv.append("--rehearse")
     if rt.sched_fifo:
         argv += ["--priority", str(wire_priority(rt))]
     if rt.cpus:
@@ -37,6 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--priority", type=int, default=0, help="SCHED_FIFO priority (0: leave as inherited)")
     ap.add_argument("--cpus", default="", help="CPU affinity, comma-separated")
     ap.add_argument("--lock-memory", action="store_true")
+    ap.add_argument("--rehearse", action="store_true", help="warm the check up before each packet")
     ap.add_argument("wire", nargs=6, help="UDP_FD FORWARD_FD SLOT_FD TOKEN_FD ROBOT_ADDRESS MAX_BYTES")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="rtctl wire: %(message)s")
@@ -47,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     freeze_gc()
     if args.lock_memory:
         lock_memory()
-    return rsi_wire.main(args.wire)
+    return rsi_wire.main(["--rehearse", *args.wire] if args.rehearse else args.wire)
 
 
 if __name__ == "__main__":

@@ -45,7 +45,7 @@ def cut(
         assert cell.tracker(inject).startswith("ok")
     daemon.wait_state("done", timeout_s=120)
     cell.request("rsi_off")
-    out = {"truth": cell.request("truth"), "robot": cell.request("stats")}
+    out = {"truth": cell.request("truth"), "robot": cell.request("stats"), "status": daemon.status()}
     daemon.stop()
     out["cols"] = load_recording(daemon.recording())
     out["summary"] = summarize(out["cols"])
@@ -60,6 +60,13 @@ def test_estimator_tracks_better_than_raw_samples(rtctl_cell, rtctl_daemon) -> N
     print(f"true path error RMS: raw samples {rms_raw:.4f} mm, estimator {rms_est:.4f} mm")
     assert rms_est <= 0.1 and rms_raw <= 0.1
     assert rms_est < rms_raw
+    # Both ran with the defaults: the wire process sent the prepared replies, and rehearsed the
+    # check before most packets (all but the fallbacks; a stalling machine makes more of them).
+    for run in (raw, est):
+        link, replies = run["status"]["link"], run["status"]["replies"]
+        print(f"wire {link['wire']}: {link['wire_rehearsed']} of {link['received']} packets rehearsed for")
+        assert link["wire"] == "process" and link["wire_dropped"] == 0
+        assert link["wire_rehearsed"] >= replies["prepared"] // 2 > 0
 
 
 def test_injected_outliers_never_reach_the_robot(rtctl_cell, rtctl_daemon) -> None:  # type: ignore[no-untyped-def]
@@ -78,6 +85,7 @@ def test_joint_correction_mode_follows_as_well_as_cartesian(rtctl_cell, rtctl_da
     print(f"joint mode: true path error RMS {rms:.4f} mm over {len(d)} cycles")
     assert len(d) > 1000 and rms <= 0.1
     assert out["robot"]["rsi_timeouts"] == 0
+    assert out["status"]["link"]["wire"] == "off"  # nothing is prepared in joint mode: no wire
 
 
 @pytest.mark.parametrize("then", ["resume", "stop"])

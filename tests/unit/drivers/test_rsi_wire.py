@@ -58,10 +58,15 @@ BUILDER = builder_for("ImFree", "cartesian", "RKorr", "AK", False, None)
 OFFERED = (0.5, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-@pytest.fixture
-async def rig() -> AsyncIterator[tuple[RsiLink, Prep, Handler, socket.socket]]:
+@pytest.fixture(params=[False, True], ids=["plain", "rehearsing"])
+async def rig(request: pytest.FixtureRequest) -> AsyncIterator[tuple[RsiLink, Prep, Handler, socket.socket]]:
+    """The link with its wire process, which rehearses the check between packets or not
+    (rsi.rehearse): every test holds for both."""
     handler, prep = Handler(), Prep()
-    link = RsiLink("127.0.0.1", 0, "127.0.0.1", handler, lambda: (0.0,) * 6, BUILDER, 2048, wire_command=WIRE)
+    command = (*WIRE, "--rehearse") if request.param else WIRE
+    link = RsiLink(
+        "127.0.0.1", 0, "127.0.0.1", handler, lambda: (0.0,) * 6, BUILDER, 2048, wire_command=command
+    )
     link.prepared = prep
     robot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     robot.bind(("127.0.0.1", 0))
@@ -175,6 +180,31 @@ async def test_a_withdrawn_offer_is_not_sent(rig: tuple[RsiLink, Prep, Handler, 
     assert b'X="0.02000"' in reply  # the handler's, computed on arrival
     await until(lambda: handler.ipocs == [4711])
     assert prep.took == []
+
+
+async def test_a_rehearsing_wire_warms_up_for_each_offer_and_never_takes_one(
+    rig: tuple[RsiLink, Prep, Handler, socket.socket],
+) -> None:
+    link, prep, handler, robot = rig
+    per_offer = 1 if "--rehearse" in (link.wire_command or ()) else 0  # the plain wire: never
+    await ask(robot, link.bound_port, 4711)  # the first packet: the one rehearsed on from now
+    await until(lambda: handler.ipocs == [4711])
+    offered = BUILDER.build(4715, OFFERED)
+    link.offer(1, 4715, 0, FAR_NS, offered)
+    await asyncio.sleep(0.05)  # the wire sees the offer and rehearses, long before the packet
+    assert exchange(robot, link.bound_port, 4715) == offered
+    await until(lambda: prep.booked == [4715])
+    assert link.wire_rehearsed == per_offer
+    link.offer(2, 4719, 0, FAR_NS, BUILDER.build(4719, OFFERED))
+    await asyncio.sleep(0.05)
+    link.withdraw(2)  # after the rehearsal: the offer is still the daemon's to withdraw
+    reply = await ask(robot, link.bound_port, 4719)
+    assert b'X="0.02000"' in reply  # the handler's: the withdrawn offer was not sent
+    await until(lambda: handler.ipocs == [4711, 4719])
+    assert prep.took == [(1, 4715)] and link.wire_rehearsed == 2 * per_offer
+    await ask(robot, link.bound_port, 4723)  # no offer: nothing to rehearse for
+    await until(lambda: handler.ipocs == [4711, 4719, 4723])
+    assert link.wire_rehearsed == 2 * per_offer and link.wire_state == "process"
 
 
 async def test_when_the_wire_process_dies_the_link_answers_the_robot_itself(
