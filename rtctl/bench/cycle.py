@@ -241,9 +241,12 @@ def _window(cell: CellProcess, warmup_s: float, seconds: float, tick: Any = None
 
 
 def _recording_window(file: Path, t0_ns: int, t1_ns: int) -> dict[str, Any]:
-    """From the daemon's own recording: its processing time (rx → sendto) and state mix."""
+    """From the daemon's own recording: its processing time (rx → sendto), that of the prepared
+    replies alone, how the replies were made (rtctl/runtime/prepared.py) and the state mix."""
     proc_us: list[float] = []
+    prepared_us: list[float] = []
     states: dict[str, int] = {}
+    kinds: dict[str, int] = {}
     with file.open(encoding="ascii") as f:
         names = read_header(f, str(file))
         for row in csv.DictReader(f, fieldnames=names):
@@ -255,7 +258,16 @@ def _recording_window(file: Path, t0_ns: int, t1_ns: int) -> dict[str, Any]:
                 proc_us.append((t_tx - t_rx) / 1000.0)
                 key = f"{row['state']}/{row['phase']}"
                 states[key] = states.get(key, 0) + 1
-    return {"processing_us": latency_summary(proc_us), "states": states}
+                kind = row.get("reply") or "?"
+                kinds[kind] = kinds.get(kind, 0) + 1
+                if kind == "prepared":
+                    prepared_us.append((t_tx - t_rx) / 1000.0)
+    return {
+        "processing_us": latency_summary(proc_us),
+        "processing_prepared_us": latency_summary(prepared_us),
+        "reply_kinds": kinds,
+        "states": states,
+    }
 
 
 # The shipped unit runs the daemon SCHED_FIFO 40 (systemd/rtctl.service); the robot is a real-time
@@ -357,6 +369,8 @@ def bench_daemon(work: Path, args: argparse.Namespace, bound_s: float) -> dict[s
                 daemon.api("start")
 
         out = _window(cell, args.warmup_s, args.seconds, tick)
+        link = daemon.api("status")["link"]  # the wire process, as the status names it
+        out["wire"] = {k: link.get(k) for k in ("wire", "wire_dropped", "wire_rehearsed")}
         daemon.stop()
         rec = _recording_window(daemon.recording(), *out["t_mono_ns"])
     return out | rec | loops | {"alarms": alarms}
@@ -515,7 +529,8 @@ def run(args: argparse.Namespace) -> int:
             extra += (
                 f"; in-daemon rx→sendto p50 {pr['p50']:.0f} µs p99.9 {pr['p99.9']:.0f} µs max "
                 f"{pr['max']:.0f} µs; path restarts {r['restarts']}, resumes {r['resumes']}, fault "
-                f"recoveries {r['fault_recoveries']}, alarms {r['alarms']}; states {r['states']}"
+                f"recoveries {r['fault_recoveries']}, alarms {r['alarms']}; states {r['states']}; "
+                f"replies {r['reply_kinds']}; wire {r['wire']}"
             )
         print(f"{name}: {goal_verdict(r)} the goal (p99.9 < 1 ms, no late reply); {extra}")
     return 0
