@@ -140,7 +140,7 @@ class RsiLink:
         self.wire_command = wire_command
         self.wire_state = "off"  # "off": this loop reads the socket; "process"; "lost": read here again
         self.wire_dropped = 0  # datagrams the wire could not forward (this side not reading)
-        self.wire_rehearsed = 0  # datagrams whose check the wire rehearsed before they came
+        self.wire_warmed = 0  # datagrams the wire warmed up for (drivers/rsi_wire.py, _Warmup)
         self.on_wire_lost: Callable[[str], None] | None = None  # e.g. to raise an alarm
         self._sock: socket.socket | None = None  # the socket, when the wire shares it
         self._wire: subprocess.Popen[bytes] | None = None
@@ -267,13 +267,14 @@ class RsiLink:
 
     # ----- the wire process (drivers/rsi_wire.py) -----
 
-    def offer(self, seq: int, ipoc: int, delay: int, deadline_ns: int, reply: bytes) -> bool:
+    def offer(self, seq: int, ipoc: int, delay: int, deadline_ns: int, reply: bytes, due_ns: int = 0) -> bool:
         """Hand a prepared reply to the wire, for the packet with this IPOC and Delay arriving by
-        ``deadline_ns``; False when there is no wire to take it (then ``take`` is asked)."""
+        ``deadline_ns`` (expected at ``due_ns``); False when there is no wire to take it (then
+        ``take`` is asked)."""
         if self.wire_state != "process":
             return False
         assert self._slot is not None
-        self._slot.offer(seq, ipoc, delay, deadline_ns, reply)
+        self._slot.offer(seq, ipoc, delay, deadline_ns, reply, due_ns)
         return True
 
     def withdraw(self, seq: int) -> None:
@@ -351,7 +352,7 @@ class RsiLink:
 
     def _dispatch(self, f: Forward) -> None:
         self.wire_dropped = max(self.wire_dropped, f.dropped)
-        self.wire_rehearsed += f.rehearsed
+        self.wire_warmed += f.warmed
         if not f.answered:
             self._on_datagram(f.data, f.addr, f.t_rx_ns)
             return

@@ -19,8 +19,8 @@ and neither ever waits for the other: not a lock the daemon holds, which a threa
 daemon's holding its GIL could keep the wire waiting on for milliseconds.  When the wire won, its
 packet's forward is on its way, and the daemon reads it before it goes on (RsiLink.withdraw).
 
-``python -m rtctl.drivers.rsi_wire [--rehearse] UDP_FD FORWARD_FD SLOT_FD TOKEN_FD ROBOT_ADDRESS
-MAX_BYTES`` runs it without real-time settings (the tests); the daemon starts it through
+``python -m rtctl.drivers.rsi_wire [--rehearse] [--spin-us N] UDP_FD FORWARD_FD SLOT_FD TOKEN_FD
+ROBOT_ADDRESS MAX_BYTES`` runs it without real-time settings (the tests); the daemon starts it through
 rtctl.runtime.wire.
 """
 
@@ -40,10 +40,10 @@ from rtctl.drivers.rsi_protocol import fast_head
 from rtctl.errors import ProtocolError
 
 SLOT_BYTES = 4096
-_HEAD = struct.Struct("<Iqqqq")  # reply length, offer number, IPOC, Delay, deadline (ns)
+_HEAD = struct.Struct("<Iqqqqq")  # reply length, offer number, IPOC, Delay, deadline, due (ns)
 _REPLY_AT = 64
 
-# A forward: answered?, rehearsed?, offer number, rx and tx times (ns, CLOCK_MONOTONIC), datagrams
+# A forward: answered?, warmed up for?, offer number, rx and tx times (ns, CLOCK_MONOTONIC), datagrams
 # the wire could not forward so far, the sender's port and the length of its address; then the
 # address and the datagram.
 _FORWARD = struct.Struct("<BBqqqIHB")
@@ -74,12 +74,13 @@ class OfferSlot:
         os.close(self.fd)
         os.close(self.token_fd)
 
-    def offer(self, seq: int, ipoc: int, delay: int, deadline_ns: int, reply: bytes) -> None:
-        """The reply for the packet with this IPOC and Delay, if it comes by ``deadline_ns``."""
+    def offer(self, seq: int, ipoc: int, delay: int, deadline_ns: int, reply: bytes, due_ns: int = 0) -> None:
+        """The reply for the packet with this IPOC and Delay, if it comes by ``deadline_ns``;
+        ``due_ns``: when the packet is expected (0: not known), for the wire's spin (``serve``)."""
         if len(reply) > SLOT_BYTES - _REPLY_AT:
             raise ValueError(f"a reply of {len(reply)} bytes does not fit the offer slot")
         self._mem[_REPLY_AT : _REPLY_AT + len(reply)] = reply
-        _HEAD.pack_into(self._mem, 0, len(reply), seq, ipoc, delay, deadline_ns)
+        _HEAD.pack_into(self._mem, 0, len(reply), seq, ipoc, delay, deadline_ns, due_ns)
         os.eventfd_write(self.token_fd, 1)  # open: from now on the wire may take it
 
     def withdraw(self) -> bool:
@@ -110,8 +111,13 @@ class OfferSlot:
         n, seq = _HEAD.unpack_from(self._mem, 0)[:2]
         return seq, self._mem[_REPLY_AT : _REPLY_AT + n]
 
+    def due_hint(self) -> int:
+        """When the open offer's packet is expected (0: not known).  Read without the token: a
+        hint for when to wake, never a reason to send."""
+        return int(_HEAD.unpack_from(self._mem, 0)[5])
+
     def _fits(self, ipoc: int, delay: int, t_rx_ns: int) -> bool:
-        _n, _seq, o_ipoc, o_delay, deadline = _HEAD.unpack_from(self._mem, 0)
+        _n, _seq, o_ipoc, o_delay, deadline, _due = _HEAD.unpack_from(self._mem, 0)
         return ipoc == o_ipoc and delay == o_delay and t_rx_ns <= deadline
 
 
@@ -120,7 +126,7 @@ class Forward:
     """A datagram as the wire received it, and whether it answered it."""
 
     answered: bool
-    rehearsed: bool  # the wire rehearsed the check for it (serve's ``rehearse``)
+    warmed: bool  # the wire warmed up for it (serve's ``rehearse``, ``spin_ns``)
     seq: int  # the offer it answered with (answered only)
     t_rx_ns: int
     t_tx_ns: int  # after the wire's sendto (answered only)
@@ -137,18 +143,18 @@ def pack_forward(
     dropped: int,
     addr: object,
     data: bytes,
-    rehearsed: bool = False,
+    warmed: bool = False,
 ) -> bytes:
     host, port = _host_port(addr)
     h = host.encode("ascii", "replace")[:255]
-    return _FORWARD.pack(answered, rehearsed, seq, t_rx_ns, t_tx_ns, dropped, port, len(h)) + h + data
+    return _FORWARD.pack(answered, warmed, seq, t_rx_ns, t_tx_ns, dropped, port, len(h)) + h + data
 
 
 def unpack_forward(msg: bytes) -> Forward:
-    answered, rehearsed, seq, t_rx, t_tx, dropped, port, n = _FORWARD.unpack_from(msg)
+    answered, warmed, seq, t_rx, t_tx, dropped, port, n = _FORWARD.unpack_from(msg)
     at = _FORWARD.size
     addr = (msg[at : at + n].decode("ascii"), port)
-    return Forward(bool(answered), bool(rehearsed), seq, t_rx, t_tx, dropped, addr, msg[at + n :])
+    return Forward(bool(answered), bool(warmed), seq, t_rx, t_tx, dropped, addr, msg[at + n :])
 
 
 def _rehearse(sample: bytes, slot: OfferSlot) -> None:
@@ -172,32 +178,22 @@ def serve(
     robot_address: str,
     max_bytes: int,
     rehearse: bool = False,
+    spin_ns: int = 0,
 ) -> int:
     """Answer the robot's packets from the slot and forward every datagram, until the daemon
     closes its end of ``forward`` (or a signal ends the process).
 
-    ``rehearse``: between packets, once the daemon's offer is there (its token readable), run the
-    packet's check and the offer's read on a packet the robot sent before and throw the result
-    away, so that the next packet finds that code and data in the CPU's caches.  Between packets
-    the daemon's own work (and on a VM, other guests) evicts them, and the check of a packet from
-    cold caches took 32-48 µs where it takes 8-12 µs warm (2026-12-22).  The wait for the offer
-    is a ``poll`` on the socket and the token together, so a packet that comes first is read at
-    once; the rehearsal never reads the token, so it never takes the offer.
+    Between packets the wire can warm up for the next one (:class:`_Warmup`): ``rehearse`` runs
+    the check on an earlier packet once the offer is there, ``spin_ns`` keeps the CPU busy from
+    that long before the packet is due until as long after it.
     """
     udp.setblocking(True)  # the daemon only sends on it, each send MSG_DONTWAIT (drivers/rsi.py)
     buf = bytearray(RECV_BYTES)
     view = memoryview(buf)
     dropped = 0
-    sample = b""  # the first datagram of the robot's the check accepted: what is rehearsed on
-    poller = select.poll()
-    poller.register(udp.fileno(), select.POLLIN)
-    poller.register(slot.token_fd, select.POLLIN)
-    udp_fd = udp.fileno()
+    warmup = _Warmup(udp, slot, rehearse, spin_ns) if rehearse or spin_ns > 0 else None
     while True:
-        rehearsed = False
-        if rehearse and sample and all(fd != udp_fd for fd, _ in poller.poll()):
-            _rehearse(sample, slot)  # the offer came before the packet: warm up for it
-            rehearsed = True
+        warmed = warmup is not None and warmup.until_packet()
         n, addr = udp.recvfrom_into(buf)
         t_rx = time.monotonic_ns()
         data = bytes(view[:n])
@@ -207,8 +203,8 @@ def serve(
                 head = fast_head(data)
             except ProtocolError:
                 head = None  # the daemon names what is wrong with it
-            if head is not None and not sample:
-                sample = data
+            if head is not None and warmup is not None and not warmup.sample:
+                warmup.sample = data  # the first the check accepted: what is rehearsed on
             # An offer is taken once: a repeated datagram finds it taken, and is the daemon's.
             offer = None if head is None else slot.take(head[0], head[1], t_rx)
             if offer is not None:
@@ -219,7 +215,7 @@ def serve(
                     print(f"rsi wire: sendto failed: {exc}", file=sys.stderr, flush=True)
                 t_tx = time.monotonic_ns()
                 answered = True
-        msg = pack_forward(answered, seq, t_rx, t_tx, dropped, addr, data, rehearsed)
+        msg = pack_forward(answered, seq, t_rx, t_tx, dropped, addr, data, warmed)
         try:
             forward.send(msg, socket.MSG_DONTWAIT)
         except BlockingIOError:
@@ -228,23 +224,106 @@ def serve(
             return 0  # the daemon is gone
 
 
+class _Warmup:
+    """What the wire does between packets, so that the next one finds the CPU warm.
+
+    A CPU that slept between packets runs the packet's check 2-3 times slower than a warm one
+    (32-48 µs against 8-15 µs in the wire on this project's VMs, 2026-12-22), and a rehearsal of
+    the check a millisecond before the packet does not help: the sleep after it cools the CPU
+    again.  What helps is not sleeping just before it.  So once the daemon's offer is there (its
+    token readable; the offer names when its packet is due), the wire sleeps until ``spin_ns``
+    before that, rehearses the check on an earlier packet of the robot's, and then polls the
+    socket without sleeping until the packet comes, or until ``spin_ns`` after it was due (then
+    it sleeps in ``recvfrom`` as before).  A packet that comes while it sleeps wakes it at once:
+    every wait is a ``poll`` that includes the socket.  Nothing here reads the token, so nothing
+    here can take the offer.
+    """
+
+    def __init__(self, udp: socket.socket, slot: OfferSlot, rehearse: bool, spin_ns: int) -> None:
+        self.slot, self.rehearse, self.spin_ns = slot, rehearse, spin_ns
+        self.sample = b""
+        self._udp_fd = udp.fileno()
+        self._offer = select.poll()  # the socket, or the offer's token
+        self._offer.register(self._udp_fd, select.POLLIN)
+        self._offer.register(slot.token_fd, select.POLLIN)
+        self._packet = select.poll()  # the socket alone
+        self._packet.register(self._udp_fd, select.POLLIN)
+        self._alarm = _Alarm() if spin_ns > 0 else None
+        if self._alarm is not None:
+            self._until_alarm = select.poll()  # the socket, or the alarm
+            self._until_alarm.register(self._udp_fd, select.POLLIN)
+            self._until_alarm.register(self._alarm.fd, select.POLLIN)
+
+    def until_packet(self) -> bool:
+        """Wait for the next datagram, warming up for it if the offer comes first; True if it did."""
+        if not self.sample or self._ready(self._offer.poll()):
+            return False  # nothing to rehearse on yet, or the packet came before the offer
+        due_ns = self.slot.due_hint()
+        if self._alarm is not None and due_ns > 0:
+            wake_ns = due_ns - self.spin_ns
+            if wake_ns > time.monotonic_ns():
+                self._alarm.at(wake_ns)
+                if self._ready(self._until_alarm.poll()):
+                    return False  # the packet came while the wire slept
+        if self.rehearse:
+            _rehearse(self.sample, self.slot)
+        if self._alarm is not None and due_ns > 0:
+            end_ns = due_ns + self.spin_ns
+            while not self._packet.poll(0) and time.monotonic_ns() < end_ns:
+                pass  # awake, until the packet
+        return True
+
+    def _ready(self, events: list[tuple[int, int]]) -> bool:
+        return any(fd == self._udp_fd for fd, _ in events)
+
+
+class _Alarm:
+    """A ``timerfd`` that a ``poll`` waits on until an instant (CLOCK_MONOTONIC ns), at a
+    precision ``poll``'s own millisecond timeout does not have (``os.timerfd_*`` only from
+    Python 3.13)."""
+
+    _TFD_TIMER_ABSTIME = 1
+
+    def __init__(self) -> None:
+        import ctypes
+
+        self._libc = ctypes.CDLL(None, use_errno=True)
+        self.fd = self._libc.timerfd_create(time.CLOCK_MONOTONIC, os.O_NONBLOCK | os.O_CLOEXEC)
+        if self.fd < 0:
+            raise OSError(ctypes.get_errno(), "timerfd_create failed")
+        self._spec = (ctypes.c_long * 4)()  # struct itimerspec: interval (s, ns), value (s, ns)
+        self._spec_ref = ctypes.byref(self._spec)
+
+    def at(self, t_ns: int) -> None:
+        """Readable from ``t_ns`` on (and no earlier expiry left over)."""
+        try:
+            os.read(self.fd, 8)
+        except BlockingIOError:
+            pass
+        self._spec[2], self._spec[3] = divmod(t_ns, 1_000_000_000)
+        if self._libc.timerfd_settime(self.fd, self._TFD_TIMER_ABSTIME, self._spec_ref, None) != 0:
+            raise OSError("timerfd_settime failed")
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
-    rehearse = bool(args) and args[0] == "--rehearse"
-    args = args[1:] if rehearse else args
-    if len(args) != 6:
-        print(
-            "usage: rsi_wire [--rehearse] UDP_FD FORWARD_FD SLOT_FD TOKEN_FD ROBOT_ADDRESS MAX_BYTES",
-            file=sys.stderr,
-        )
-        return 2
-    udp_fd, fwd_fd, slot_fd, token_fd = (int(a) for a in args[:4])
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="rsi_wire")
+    ap.add_argument("--rehearse", action="store_true", help="rehearse the check before each packet")
+    ap.add_argument("--spin-us", type=float, default=0.0, help="stay awake this long around each packet")
+    ap.add_argument("fds", nargs=4, type=int, metavar="FD", help="UDP_FD FORWARD_FD SLOT_FD TOKEN_FD")
+    ap.add_argument("robot_address")
+    ap.add_argument("max_bytes", type=int)
+    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    udp_fd, fwd_fd, slot_fd, token_fd = args.fds
     # The daemon stops it with SIGTERM; and it must not outlive a daemon that died without.
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     _exit_with_parent()
     udp = socket.socket(fileno=udp_fd)
     forward = socket.socket(fileno=fwd_fd)
-    return serve(udp, forward, OfferSlot(slot_fd, token_fd), args[4], int(args[5]), rehearse)
+    slot = OfferSlot(slot_fd, token_fd)
+    spin_ns = round(args.spin_us * 1000)
+    return serve(udp, forward, slot, args.robot_address, args.max_bytes, args.rehearse, spin_ns)
 
 
 def _exit_with_parent() -> None:

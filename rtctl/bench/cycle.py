@@ -41,6 +41,7 @@ import numpy as np
 from rtctl.examples import thesis_cut_path
 from rtctl.path import save_path
 from rtctl.recording import read_header
+from rtctl.runtime.config import RsiConfig
 from rtctl.runtime.rt import RtConfig
 from rtctl.testing.host import CpuTimes, busy_share, steal_share
 from rtctl.testing.procs import CellProcess, DaemonProcess, _Proc, free_port, temp_workdir
@@ -325,7 +326,11 @@ def bench_daemon(work: Path, args: argparse.Namespace, bound_s: float) -> dict[s
         stack.enter_context(cell)
         lead = args.prepare_lead_ms
         config: dict[str, Any] = {"rt": {"hold_cpu_awake": args.cpu_awake == "held"}}
-        config["rsi"] = {"rehearse": args.rehearse == "on", "wire_process": args.wire == "process"}
+        config["rsi"] = {
+            "rehearse": args.rehearse == "on",
+            "wire_process": args.wire == "process",
+            "wire_spin_us": args.wire_spin_us,
+        }
         if lead is not None:
             config["rsi"]["prepare_lead_ms"] = lead
         daemon = DaemonProcess(
@@ -370,7 +375,7 @@ def bench_daemon(work: Path, args: argparse.Namespace, bound_s: float) -> dict[s
 
         out = _window(cell, args.warmup_s, args.seconds, tick)
         link = daemon.api("status")["link"]  # the wire process, as the status names it
-        out["wire"] = {k: link.get(k) for k in ("wire", "wire_dropped", "wire_rehearsed")}
+        out["wire"] = {k: link.get(k) for k in ("wire", "wire_dropped", "wire_warmed")}
         daemon.stop()
         rec = _recording_window(daemon.recording(), *out["t_mono_ns"])
     return out | rec | loops | {"alarms": alarms}
@@ -456,6 +461,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "the default); loop: its event loop reads the socket",
     )
     parser.add_argument(
+        "--wire-spin-us",
+        type=float,
+        default=RsiConfig().wire_spin_us,
+        help="the daemon's rsi.wire_spin_us: its wire stays awake this long around each packet "
+        f"(default {RsiConfig().wire_spin_us:g}; 0: it sleeps until the packet)",
+    )
+    parser.add_argument(
         "--cpus",
         choices=("shared", "split"),
         default="shared",
@@ -487,6 +499,7 @@ def run(args: argparse.Namespace) -> int:
         "cpu_awake": args.cpu_awake,
         "cpus": _cpus_text(cpu_split(args)),
         "wire": args.wire,
+        "wire_spin_us": args.wire_spin_us,
         "command": "rtctl bench cycle "
         + " ".join(sys.argv[3:] if sys.argv[1:3] == ["bench", "cycle"] else []),
     }

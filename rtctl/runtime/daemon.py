@@ -193,11 +193,11 @@ class Daemon:
                     )
                 },
                 # The wire process (drivers/rsi_wire.py): "off", "process", or "lost" (the daemon
-                # reads the socket again), the datagrams it could not hand over, and those whose
-                # check it rehearsed before they came (rsi.rehearse).
+                # reads the socket again), the datagrams it could not hand over, and those it
+                # warmed up for before they came (rsi.rehearse, rsi.wire_spin_us).
                 "wire": link.wire_state,
                 "wire_dropped": link.wire_dropped,
-                "wire_rehearsed": link.wire_rehearsed,
+                "wire_warmed": link.wire_warmed,
             },
             "tracker": self._tracker_status(now),
             "alarms": [{"code": a.code, "message": a.message, "acked": a.acked} for a in ctl.alarms[-10:]],
@@ -339,7 +339,7 @@ class Daemon:
                     builder,
                     r.max_datagram_bytes,
                     self.recorder.stamp_tx if self.recorder else None,
-                    wire.command(cfg.rt, r.rehearse) if wired else None,
+                    wire.command(cfg.rt, r.rehearse, r.wire_spin_us) if wired else None,
                 )
             )
             self.link.on_wire_lost = lambda why: ctl.raise_alarm("rsi_wire", why)

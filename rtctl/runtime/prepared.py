@@ -78,7 +78,9 @@ def reply_counts(counts: dict[str, int] | None, cycles: int) -> dict[str, int]:
 class Offers(Protocol):
     """Where a prepared reply is offered to the wire process (drivers/rsi.py, RsiLink)."""
 
-    def offer(self, seq: int, ipoc: int, delay: int, deadline_ns: int, reply: bytes) -> bool: ...
+    def offer(
+        self, seq: int, ipoc: int, delay: int, deadline_ns: int, reply: bytes, due_ns: int = 0
+    ) -> bool: ...
 
     def withdraw(self, seq: int) -> None: ...
 
@@ -245,7 +247,7 @@ class ReplyPreparer:
         self._reply = self.builder.build(ipoc, p.out)
         if self.offers is not None:
             self._seq += 1
-            if self.offers.offer(self._seq, ipoc, p.delay, self._deadline_ns(p), self._reply):
+            if self.offers.offer(self._seq, ipoc, p.delay, self._deadline_ns(p), self._reply, p.t_due_ns):
                 self._open = self._seq
                 return  # the wire warms nothing of this process's: nothing to rehearse
         if self.rehearse is not None:

@@ -16,12 +16,14 @@ from rtctl.drivers import rsi_wire
 from rtctl.runtime.rt import RtConfig, freeze_gc, lock_memory, set_affinity, set_fifo
 
 
-def command(rt: RtConfig, rehearse: bool = False) -> list[str]:
+def command(rt: RtConfig, rehearse: bool = False, spin_us: float = 0.0) -> list[str]:
     """The command the link starts the wire process with (it appends the fds and the robot);
-    ``rehearse``: rsi.rehearse (drivers/rsi_wire.py, serve)."""
+    ``rehearse``, ``spin_us``: rsi.rehearse, rsi.wire_spin_us (drivers/rsi_wire.py, _Warmup)."""
     argv = [sys.executable, "-m", "rtctl.runtime.wire"]
     if rehearse:
         argv.append("--rehearse")
+    if spin_us > 0:
+        argv += ["--spin-us", f"{spin_us:g}"]
     if rt.sched_fifo:
         argv += ["--priority", str(wire_priority(rt))]
     if rt.cpus:
@@ -41,6 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cpus", default="", help="CPU affinity, comma-separated")
     ap.add_argument("--lock-memory", action="store_true")
     ap.add_argument("--rehearse", action="store_true", help="warm the check up before each packet")
+    ap.add_argument("--spin-us", type=float, default=0.0, help="stay awake this long around each packet")
     ap.add_argument("wire", nargs=6, help="UDP_FD FORWARD_FD SLOT_FD TOKEN_FD ROBOT_ADDRESS MAX_BYTES")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="rtctl wire: %(message)s")
@@ -51,7 +54,10 @@ def main(argv: list[str] | None = None) -> int:
     freeze_gc()
     if args.lock_memory:
         lock_memory()
-    return rsi_wire.main(["--rehearse", *args.wire] if args.rehearse else args.wire)
+    warm = (["--rehearse"] if args.rehearse else []) + (
+        ["--spin-us", str(args.spin_us)] if args.spin_us else []
+    )
+    return rsi_wire.main([*warm, *args.wire])
 
 
 if __name__ == "__main__":

@@ -62,7 +62,7 @@ EXAMPLE_STATUS: dict[str, Any] = {
         "handler_errors": 0,
         "wire": "process",
         "wire_dropped": 0,
-        "wire_rehearsed": 0,
+        "wire_warmed": 0,
     },
     "tracker": {
         "used": True,

@@ -60,13 +60,13 @@ def test_estimator_tracks_better_than_raw_samples(rtctl_cell, rtctl_daemon) -> N
     print(f"true path error RMS: raw samples {rms_raw:.4f} mm, estimator {rms_est:.4f} mm")
     assert rms_est <= 0.1 and rms_raw <= 0.1
     assert rms_est < rms_raw
-    # Both ran with the defaults: the wire process sent the prepared replies, and rehearsed the
-    # check before most packets (all but the fallbacks; a stalling machine makes more of them).
+    # Both ran with the defaults: the wire process sent the prepared replies, and warmed up for
+    # most packets (all but the fallbacks; a stalling machine makes more of them).
     for run in (raw, est):
         link, replies = run["status"]["link"], run["status"]["replies"]
-        print(f"wire {link['wire']}: {link['wire_rehearsed']} of {link['received']} packets rehearsed for")
+        print(f"wire {link['wire']}: warmed up for {link['wire_warmed']} of {link['received']} packets")
         assert link["wire"] == "process" and link["wire_dropped"] == 0
-        assert link["wire_rehearsed"] >= replies["prepared"] // 2 > 0
+        assert link["wire_warmed"] >= replies["prepared"] // 2 > 0
 
 
 def test_injected_outliers_never_reach_the_robot(rtctl_cell, rtctl_daemon) -> None:  # type: ignore[no-untyped-def]

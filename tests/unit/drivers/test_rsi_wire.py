@@ -5,12 +5,14 @@ comes after the send books the packet first; and when the wire dies, the link an
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import socket
 import sys
 import threading
 import time
 from collections.abc import AsyncIterator
+from pathlib import Path
 
 import pytest
 
@@ -58,21 +60,39 @@ BUILDER = builder_for("ImFree", "cartesian", "RKorr", "AK", False, None)
 OFFERED = (0.5, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-@pytest.fixture(params=[False, True], ids=["plain", "rehearsing"])
+# The wire as the daemon starts it by default (rsi.rehearse, rsi.wire_spin_us), and plain.
+WARMING = ("--rehearse", "--spin-us", "200")
+
+
+@pytest.fixture(params=[False, True], ids=["plain", "warming"])
 async def rig(request: pytest.FixtureRequest) -> AsyncIterator[tuple[RsiLink, Prep, Handler, socket.socket]]:
-    """The link with its wire process, which rehearses the check between packets or not
-    (rsi.rehearse): every test holds for both."""
+    """The link with its wire process, which warms up between packets or not: every test holds
+    for both."""
+    async with wired(WARMING if request.param else ()) as rig:
+        yield rig
+
+
+@contextlib.asynccontextmanager
+async def wired(warm: tuple[str, ...]) -> AsyncIterator[tuple[RsiLink, Prep, Handler, socket.socket]]:
     handler, prep = Handler(), Prep()
-    command = (*WIRE, "--rehearse") if request.param else WIRE
     link = RsiLink(
-        "127.0.0.1", 0, "127.0.0.1", handler, lambda: (0.0,) * 6, BUILDER, 2048, wire_command=command
+        "127.0.0.1", 0, "127.0.0.1", handler, lambda: (0.0,) * 6, BUILDER, 2048, wire_command=(*WIRE, *warm)
     )
     link.prepared = prep
     robot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     robot.bind(("127.0.0.1", 0))
-    async with link:
-        yield link, prep, handler, robot
-    robot.close()
+    try:
+        async with link:
+            yield link, prep, handler, robot
+    finally:
+        robot.close()
+
+
+def cpu_s(link: RsiLink) -> float:
+    """The wire process's CPU time so far (user + system, /proc)."""
+    assert link._wire is not None
+    fields = Path(f"/proc/{link._wire.pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 async def until(cond: object, timeout_s: float = 2.0) -> None:
@@ -182,7 +202,7 @@ async def test_a_withdrawn_offer_is_not_sent(rig: tuple[RsiLink, Prep, Handler, 
     assert prep.took == []
 
 
-async def test_a_rehearsing_wire_warms_up_for_each_offer_and_never_takes_one(
+async def test_a_warming_wire_warms_up_for_each_offer_and_never_takes_one(
     rig: tuple[RsiLink, Prep, Handler, socket.socket],
 ) -> None:
     link, prep, handler, robot = rig
@@ -194,17 +214,53 @@ async def test_a_rehearsing_wire_warms_up_for_each_offer_and_never_takes_one(
     await asyncio.sleep(0.05)  # the wire sees the offer and rehearses, long before the packet
     assert exchange(robot, link.bound_port, 4715) == offered
     await until(lambda: prep.booked == [4715])
-    assert link.wire_rehearsed == per_offer
+    assert link.wire_warmed == per_offer
     link.offer(2, 4719, 0, FAR_NS, BUILDER.build(4719, OFFERED))
     await asyncio.sleep(0.05)
     link.withdraw(2)  # after the rehearsal: the offer is still the daemon's to withdraw
     reply = await ask(robot, link.bound_port, 4719)
     assert b'X="0.02000"' in reply  # the handler's: the withdrawn offer was not sent
     await until(lambda: handler.ipocs == [4711, 4719])
-    assert prep.took == [(1, 4715)] and link.wire_rehearsed == 2 * per_offer
+    assert prep.took == [(1, 4715)] and link.wire_warmed == 2 * per_offer
     await ask(robot, link.bound_port, 4723)  # no offer: nothing to rehearse for
     await until(lambda: handler.ipocs == [4711, 4719, 4723])
-    assert link.wire_rehearsed == 2 * per_offer and link.wire_state == "process"
+    assert link.wire_warmed == 2 * per_offer and link.wire_state == "process"
+
+
+async def test_a_spinning_wire_stays_awake_around_the_packets_due_time_and_sleeps_otherwise() -> None:
+    """With a 50 ms spin (the default is 200 µs: long enough here for the CPU time to show), the
+    wire sleeps until 50 ms before the offer's packet is due, then stays awake until 50 ms after,
+    and sleeps again until the packet comes."""
+    async with wired(("--spin-us", "50000")) as (link, prep, _handler, robot):
+        await ask(robot, link.bound_port, 4711)  # the first packet: no offer, nothing to warm up for
+        idle = cpu_s(link)
+        await asyncio.sleep(0.3)
+        assert cpu_s(link) - idle < 0.03  # asleep
+        offered = BUILDER.build(4715, OFFERED)
+        due_ns = time.monotonic_ns() + 200_000_000
+        link.offer(1, 4715, 0, FAR_NS, offered, due_ns)
+        before = cpu_s(link)
+        await asyncio.sleep(0.1)
+        assert cpu_s(link) - before < 0.03  # still asleep: 100 ms before the spin
+        await asyncio.sleep(0.35)  # past the spin (150-250 ms from the offer), and 200 ms more
+        spun = cpu_s(link) - before
+        assert 0.04 <= spun <= 0.2, spun  # 100 ms of spin, on a CPU shared with this test
+        assert exchange(robot, link.bound_port, 4715) == offered  # a late packet gets it still
+        await until(lambda: prep.booked == [4715])
+        assert link.wire_warmed == 1
+
+
+async def test_a_packet_that_comes_before_the_spin_is_answered_at_once() -> None:
+    async with wired(WARMING) as (link, prep, _handler, robot):
+        await ask(robot, link.bound_port, 4711)
+        offered = BUILDER.build(4715, OFFERED)
+        link.offer(1, 4715, 0, FAR_NS, offered, time.monotonic_ns() + 10**10)  # due in 10 s
+        await asyncio.sleep(0.05)  # the wire sleeps until 200 µs before that
+        t0 = time.monotonic()
+        assert exchange(robot, link.bound_port, 4715) == offered
+        assert time.monotonic() - t0 < 0.5  # not at the wire's alarm: the packet woke it
+        await until(lambda: prep.booked == [4715])
+        assert link.wire_warmed == 0  # it came before the wire could warm up
 
 
 async def test_when_the_wire_process_dies_the_link_answers_the_robot_itself(

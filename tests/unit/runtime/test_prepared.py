@@ -85,8 +85,8 @@ class Wire:
         self.unbooked: tuple[int, RobotPacket, int] | None = None  # sent, its forward not read yet
         self.sent: list[int] = []  # IPOCs the wire answered
 
-    def offer(self, seq: int, ipoc: int, delay: int, deadline_ns: int, reply: bytes) -> bool:
-        self.slot.offer(seq, ipoc, delay, deadline_ns, reply)
+    def offer(self, seq: int, ipoc: int, delay: int, deadline_ns: int, reply: bytes, due_ns: int = 0) -> bool:
+        self.slot.offer(seq, ipoc, delay, deadline_ns, reply, due_ns)
         return True
 
     def withdraw(self, seq: int) -> None:
