@@ -1,5 +1,6 @@
-"""``python -m rtctl.runtime.wire [--priority N] [--cpus 0,1] [--lock-memory] FDS…``: the daemon's
-wire process (drivers/rsi_wire.py) with the daemon's real-time settings.
+"""``python -m rtctl.runtime.wire [--priority N] [--cpus 0,1] [--lock-memory] WIRE_ARGS…``: the
+daemon's wire process (drivers/rsi_wire.py) with the daemon's real-time settings; the arguments
+this module does not know are the wire's own (``rsi_wire.main``: its options, the fds, the robot).
 
 It runs one step above the daemon (``rt.priority + 1``): a robot packet must not wait for the
 daemon's own work, which is what the wire process is for; and below the kernel's threaded IRQs
@@ -42,10 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--priority", type=int, default=0, help="SCHED_FIFO priority (0: leave as inherited)")
     ap.add_argument("--cpus", default="", help="CPU affinity, comma-separated")
     ap.add_argument("--lock-memory", action="store_true")
-    ap.add_argument("--rehearse", action="store_true", help="warm the check up before each packet")
-    ap.add_argument("--spin-us", type=float, default=0.0, help="stay awake this long around each packet")
-    ap.add_argument("wire", nargs=6, help="UDP_FD FORWARD_FD SLOT_FD TOKEN_FD ROBOT_ADDRESS MAX_BYTES")
-    args = ap.parse_args(argv)
+    args, wire_argv = ap.parse_known_args(argv)  # the rest is the wire's, checked by rsi_wire.main
     logging.basicConfig(level=logging.WARNING, format="rtctl wire: %(message)s")
     if args.cpus:
         set_affinity(int(c) for c in args.cpus.split(","))
@@ -54,10 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     freeze_gc()
     if args.lock_memory:
         lock_memory()
-    warm = (["--rehearse"] if args.rehearse else []) + (
-        ["--spin-us", str(args.spin_us)] if args.spin_us else []
-    )
-    return rsi_wire.main([*warm, *args.wire])
+    return rsi_wire.main(wire_argv)
 
 
 if __name__ == "__main__":
