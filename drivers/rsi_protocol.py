@@ -46,27 +46,35 @@ class RobotPacket:
 # two digits, so every one it matches is finite as float() reads it (|x| < 1e16 * 1e99): a packet
 # of the fast shape is valid once matched, and its 24 conversions can wait until the reply is sent
 # (drivers/rsi.py).  A longer number is not an error: the full parser reads it, and refuses inf.
-_NUM = r"(-?[0-9]{1,16}(?:\.[0-9]*)?(?:[eE][-+]?[0-9]{1,2})?)"
+_NUMBER = r"-?[0-9]{1,16}(?:\.[0-9]*)?(?:[eE][-+]?[0-9]{1,2})?"
+_NUM = rf"({_NUMBER})"
 _S = r"[ \t\r\n]"  # XML's whitespace: \s would also take \v, \f and \x1c-\x1f, which XML refuses
 
 
-def _pose_re(name: str, keys: tuple[str, ...]) -> str:
-    return rf"<{name}{_S}+" + rf"{_S}+".join(rf'{k}="{_NUM}"' for k in keys) + rf"{_S}*/>{_S}*"
+def _pose_re(name: str, keys: tuple[str, ...], number: str) -> str:
+    return rf"<{name}{_S}+" + rf"{_S}+".join(rf'{k}="{number}"' for k in keys) + rf"{_S}*/>{_S}*"
+
+
+def _fast_re(number: str) -> re.Pattern[bytes]:
+    return re.compile(
+        (
+            rf'{_S}*<Rob{_S}+(?:TYPE|Type)="[A-Za-z0-9_.-]*"{_S}*>{_S}*'
+            + _pose_re("RIst", CART, number)
+            + _pose_re("RSol", CART, number)
+            + _pose_re("AIPos", JOINT, number)
+            + _pose_re("ASPos", JOINT, number)
+            + rf'<Delay{_S}+D="([0-9]{{1,20}})"{_S}*/>{_S}*<IPOC>([0-9]{{1,20}})</IPOC>{_S}*</Rob>{_S}*'
+        ).encode("ascii")
+    )
 
 
 # The fast path: the element order of KUKA's own example config and of our emulator.  A bytes
 # pattern, so the datagram is not decoded; strict enough that what it takes is well-formed XML
 # that the full parser reads the same (tests/fuzz/test_rsi_fuzz.py).
-_FAST = re.compile(
-    (
-        rf'{_S}*<Rob{_S}+(?:TYPE|Type)="[A-Za-z0-9_.-]*"{_S}*>{_S}*'
-        + _pose_re("RIst", CART)
-        + _pose_re("RSol", CART)
-        + _pose_re("AIPos", JOINT)
-        + _pose_re("ASPos", JOINT)
-        + rf'<Delay{_S}+D="([0-9]{{1,20}})"{_S}*/>{_S}*<IPOC>([0-9]{{1,20}})</IPOC>{_S}*</Rob>{_S}*'
-    ).encode("ascii")
-)
+_FAST = _fast_re(_NUM)
+# The same shape, with only Delay and IPOC captured: the wire process's check (fast_check).
+# Marking 24 groups is a third of the match's time, and the wire reads no pose before its send.
+_FAST_CHECK = _fast_re(_NUMBER)
 
 _IPOC_MAX = 2**63 - 1
 # Integers on the wire (IPOC, Delay) are ASCII digits, at most 20 of them (2**64 has 20): not
@@ -104,6 +112,19 @@ def fast_head(data: bytes) -> FastHead | None:
     if ipoc > _IPOC_MAX:
         raise ProtocolError("IPOC out of range")
     return ipoc, int(m.group(25)), m
+
+
+def fast_check(data: bytes) -> tuple[int, int] | None:
+    """:func:`fast_head`'s check and its IPOC and Delay, without the match the poses are read
+    from: what the wire process needs before its send (drivers/rsi_wire.py).  It accepts exactly
+    what fast_head accepts (tests/fuzz/test_rsi_fuzz.py)."""
+    m = _FAST_CHECK.fullmatch(data)
+    if m is None:
+        return None
+    ipoc = int(m.group(2))
+    if ipoc > _IPOC_MAX:
+        raise ProtocolError("IPOC out of range")
+    return ipoc, int(m.group(1))
 
 
 def fast_packet(head: FastHead) -> RobotPacket:

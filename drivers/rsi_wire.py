@@ -5,12 +5,13 @@ to the estimator, prepares the next reply, writes the recording, answers the ope
 packet that arrives while one of those runs waits for it, up to a millisecond or two.  The wire
 process does nothing but wait for the robot: it blocks in ``recvfrom`` on the RSI socket (shared
 with the daemon), checks the packet as the link would (the robot's address, the size, the fast
-shape of rsi_protocol.fast_head), and if the daemon has put a prepared reply for exactly this
-packet in the :class:`OfferSlot` (its IPOC, its Delay, not past its deadline), sends it at once.
-Every datagram is then forwarded to the daemon over a ``SOCK_SEQPACKET`` pair, marked answered
-or not, with its receive and send times.  The daemon does all the rest, as it did with the socket
-in its own loop: the bookkeeping of an answered packet, and everything about one not answered
-(fallbacks, "stay still" for a malformed one, the counters) (drivers/rsi.py).
+shape of rsi_protocol.fast_head, by fast_check), and if the daemon has put a prepared reply for
+exactly this packet in the :class:`OfferSlot` (its IPOC, its Delay, not past its deadline),
+sends it at once.  Every datagram is then forwarded to the daemon over a ``SOCK_SEQPACKET``
+pair, marked answered or not, with its receive and send times.  The daemon does all the rest,
+as it did with the socket in its own loop: the bookkeeping of an answered packet, and
+everything about one not answered (fallbacks, "stay still" for a malformed one, the counters)
+(drivers/rsi.py).
 
 The offer is a reply in shared memory and a token (an ``eventfd`` that counts 1 while an offer
 is open).  Whoever reads the token owns the offer: the wire to send it, the daemon to withdraw it
@@ -36,11 +37,12 @@ import sys
 import time
 from dataclasses import dataclass
 
-from rtctl.drivers.rsi_protocol import fast_head
+from rtctl.drivers.rsi_protocol import fast_check
 from rtctl.errors import ProtocolError
 
 SLOT_BYTES = 4096
 _HEAD = struct.Struct("<Iqqqqq")  # reply length, offer number, IPOC, Delay, deadline, due (ns)
+_FIT_AT, _FIT = 12, struct.Struct("<qqq")  # in _HEAD: IPOC, Delay, deadline (what take compares)
 _REPLY_AT = 64
 
 # A forward: answered?, warmed up for?, offer number, rx and tx times (ns, CLOCK_MONOTONIC), datagrams
@@ -101,14 +103,16 @@ class OfferSlot:
         the wire's to send, and no one else's."""
         if not self._fits(ipoc, delay, t_rx_ns):
             return None  # not for this packet: the token stays where it is
-        if not self.reclaim():
+        try:
+            os.eventfd_read(self.token_fd)
+        except BlockingIOError:
             return None  # no open offer (withdrawn, or not made yet)
         # Read again now that it is ours: what was read before the token may have been the
         # last offer's, or the next one's being written.
-        if not self._fits(ipoc, delay, t_rx_ns):
+        n, seq, o_ipoc, o_delay, deadline, _due = _HEAD.unpack_from(self._mem, 0)
+        if ipoc != o_ipoc or delay != o_delay or t_rx_ns > deadline:
             os.eventfd_write(self.token_fd, 1)  # not ours to send: back to the daemon
             return None
-        n, seq = _HEAD.unpack_from(self._mem, 0)[:2]
         return seq, self._mem[_REPLY_AT : _REPLY_AT + n]
 
     def due_hint(self) -> int:
@@ -117,7 +121,7 @@ class OfferSlot:
         return int(_HEAD.unpack_from(self._mem, 0)[5])
 
     def _fits(self, ipoc: int, delay: int, t_rx_ns: int) -> bool:
-        _n, _seq, o_ipoc, o_delay, deadline, _due = _HEAD.unpack_from(self._mem, 0)
+        o_ipoc, o_delay, deadline = _FIT.unpack_from(self._mem, _FIT_AT)
         return ipoc == o_ipoc and delay == o_delay and t_rx_ns <= deadline
 
 
@@ -160,7 +164,7 @@ def unpack_forward(msg: bytes) -> Forward:
 def _rehearse(sample: bytes, slot: OfferSlot) -> None:
     """What the next packet runs before its send, on a packet the check accepted before: the
     check, and the read of the offer (not of its token)."""
-    head = fast_head(sample)
+    head = fast_check(sample)
     if head is not None:
         slot._fits(head[0], head[1], time.monotonic_ns())
 
@@ -200,7 +204,7 @@ def serve(
         answered, seq, t_tx = False, 0, 0
         if addr[0] == robot_address and n <= max_bytes:
             try:
-                head = fast_head(data)
+                head = fast_check(data)
             except ProtocolError:
                 head = None  # the daemon names what is wrong with it
             if head is not None and warmup is not None and not warmup.sample:
@@ -235,8 +239,8 @@ class _Warmup:
     before that, rehearses the check on an earlier packet of the robot's, and then polls the
     socket without sleeping until the packet comes, or until ``spin_ns`` after it was due (then
     it sleeps in ``recvfrom`` as before).  A packet that comes while it sleeps wakes it at once:
-    every wait is a ``poll`` that includes the socket.  Nothing here reads the token, so nothing
-    here can take the offer.
+    every wait is a ``poll`` that includes the socket.  Nothing here reads the token, so nothing here can take
+    the offer.
     """
 
     def __init__(self, udp: socket.socket, slot: OfferSlot, rehearse: bool, spin_ns: int) -> None:

@@ -24,6 +24,7 @@ from rtctl.drivers.rsi_protocol import (
     JOINT,
     RobotPacket,
     extract_ipoc,
+    fast_check,
     fast_head,
     fast_packet,
     parse_fast,
@@ -147,6 +148,23 @@ def test_a_datagram_the_hot_path_accepts_is_valid_whole(data: bytes) -> None:
     pkt = fast_packet(head)
     check_packet(pkt)
     assert pkt == parse_full(data)
+
+
+@given(st.one_of(valid_packets(), reordered_packets()).flatmap(lambda d: mutated(d)))
+@example(rob(8).replace(b"<IPOC>8", b"<IPOC>" + str(2**63).encode()))
+@example(rob(8).replace(b'X="1470.0000"', b'X="1470.0000e7"'))
+@example(rob(8, delay=3))
+@example(rob(8) + b"<Rob/>")
+def test_the_wire_check_accepts_what_the_hot_path_accepts(data: bytes) -> None:
+    """The wire process sends on ``fast_check``'s word, the daemon reads the packet with
+    ``fast_head`` after: the two must accept the same datagrams and read the same IPOC and Delay."""
+    try:
+        head = fast_head(data)
+    except ProtocolError as exc:
+        with pytest.raises(ProtocolError, match=str(exc)):
+            fast_check(data)
+        return
+    assert fast_check(data) == (None if head is None else head[:2])
 
 
 @given(valid_packets())
