@@ -49,6 +49,11 @@ _REPLY_AT = 64
 # the wire could not forward so far, the sender's port and the length of its address; then the
 # address and the datagram.
 _FORWARD = struct.Struct("<BBqqqIHB")
+# While it spins, the wire rehearses this often.  Rehearsed only once before the spin, the check
+# took 16-20 µs in the wire (p50, scratch stamps, 2026-12-22); rehearsed again and again, 13-15.
+# A packet that comes during a rehearsal waits for it (5-15 µs) in the socket: back to back, the
+# reply's p50 was 1-7 µs later than with one every 25 µs, for the same check (BENCHMARKS.md).
+REHEARSE_EVERY_NS = 25_000
 RECV_BYTES = 65536  # a whole UDP datagram: the daemon judges an oversized one, not the wire
 
 
@@ -238,8 +243,9 @@ class _Warmup:
     token readable; the offer names when its packet is due), the wire sleeps until ``spin_ns``
     before that, rehearses the check on an earlier packet of the robot's, and then polls the
     socket without sleeping until the packet comes, or until ``spin_ns`` after it was due (then
-    it sleeps in ``recvfrom`` as before).  A packet that comes while it sleeps wakes it at once:
-    every wait is a ``poll`` that includes the socket.  Nothing here reads the token, so nothing here can take
+    it sleeps in ``recvfrom`` as before).  While it polls it rehearses again every
+    ``REHEARSE_EVERY_NS``.  A packet that comes while it sleeps wakes it at once: every wait is a
+    ``poll`` that includes the socket.  Nothing here reads the token, so nothing here can take
     the offer.
     """
 
@@ -273,8 +279,11 @@ class _Warmup:
             _rehearse(self.sample, self.slot)
         if self._alarm is not None and due_ns > 0:
             end_ns = due_ns + self.spin_ns
-            while not self._packet.poll(0) and time.monotonic_ns() < end_ns:
-                pass  # awake, until the packet
+            rehearse_ns = time.monotonic_ns() + REHEARSE_EVERY_NS
+            while not self._packet.poll(0) and (now_ns := time.monotonic_ns()) < end_ns:
+                if self.rehearse and now_ns >= rehearse_ns:
+                    _rehearse(self.sample, self.slot)  # the check's code and data kept hot
+                    rehearse_ns = now_ns + REHEARSE_EVERY_NS
         return True
 
     def _ready(self, events: list[tuple[int, int]]) -> bool:
