@@ -349,9 +349,9 @@ class Daemon:
                 self.link.handler = self.preparer.compute
                 self.link.prepared = self.preparer
                 self.link.after_reply = self.preparer.after_reply
+                ctl.on_drop = self.preparer.dropped  # withdraw the offer, and prepare again
                 if wired:
                     self.preparer.offers = self.link
-                    ctl.on_drop = self.preparer.withdraw
                 if r.rehearse:
                     self.preparer.rehearse = self.link.rehearse
             elif ctl.estimator is not None:

@@ -16,7 +16,8 @@ A prepared reply is not used, and the packet's reply is computed on arrival as b
 - ``early``: the packet came before the preparation ran (a late timer, or an early packet);
 - ``ipoc``: its IPOC is not the one expected (a packet lost on the way, a new RSI session);
 - ``delay``: the robot counted a late reply since (C is not what the reply assumed);
-- ``changed``: a command or an alarm since the preparation;
+- ``changed``: a command or an alarm since the preparation, and the packet came before the
+  event loop prepared its reply again (:meth:`ReplyPreparer.dropped`);
 - ``stale``: it came more than a whole cycle after it was due;
 - ``joint``, ``retract``: not prepared in joint mode or during a spindle-fault retract;
 - ``repeat``: the IPOC of the packet before (a duplicated datagram): answered "stay still", and
@@ -29,8 +30,9 @@ With the wire process (drivers/rsi_wire.py, ``rsi.wire_process``) the prepared r
 offered to it (``offers``, the link): the wire sends it the moment the packet is checked, without
 waiting for this event loop, and the link then books it (:meth:`taken`, :meth:`committed`).
 Whatever would make the reply wrong (a command, an alarm: everything that changes the
-controller's generation) withdraws the offer first (:meth:`withdraw`, through
-``Controller.on_drop``); if the wire had sent it already, its packet is booked before.
+controller's generation) withdraws the offer first (:meth:`dropped`, through
+``Controller.on_drop``); if the wire had sent it already, its packet is booked before.  Once the
+change is made, the reply is prepared again and offered anew.
 
 docs/control.md says why the cycle of delay the prepared reply adds is safe.
 """
@@ -115,6 +117,7 @@ class ReplyPreparer:
         self.offers: Offers | None = None  # the wire process's slot (the link), when there is one
         self._seq = 0  # offers made
         self._open: int | None = None  # the offer the wire may still send
+        self._redo: asyncio.TimerHandle | None = None  # the preparation again after a drop (dropped())
 
     # ----- the link's side (drivers/rsi.py, PreparedReplies) -----
 
@@ -157,10 +160,31 @@ class ReplyPreparer:
         self._pending = p
 
     def withdraw(self) -> None:
-        """The offer, if one is open, is not to be sent (Controller.on_drop, and :meth:`take`)."""
+        """The offer, if one is open, is not to be sent (:meth:`dropped`, and :meth:`take`)."""
         seq, self._open = self._open, None
         if seq is not None and self.offers is not None:
             self.offers.withdraw(seq)  # books the packet first if the wire sent it already
+
+    def dropped(self) -> None:
+        """The controller's generation is about to change (Controller.on_drop: a command, an
+        alarm): the offer is withdrawn, and once the change is made, the reply to the next packet
+        is prepared again, if that packet has not come by then.
+
+        Without this, the packet after an operator's command or a path restart would be computed
+        on its arrival (``changed``), in an event loop that may still be busy with the command.
+        """
+        self.withdraw()
+        if self._prepared is not None and self._call_later is not None and self._redo is None:
+            self._redo = self._call_later(0.0, self._prepare_again)  # after the change, not inside it
+
+    def _prepare_again(self) -> None:
+        self._redo = None
+        p = self._prepared
+        if p is None or p.generation == self.ctl.generation:
+            return  # its packet came meanwhile (and was answered on arrival), or nothing changed
+        self.ctl.discard(p)  # the drop put back what it changed; this forgets it
+        self._prepared = None
+        self.prepare_now()
 
     def compute(self, pkt: RobotPacket, t_rx_ns: int) -> tuple[float, ...]:
         """The fallback: this packet's reply computed on its arrival (the link's handler)."""

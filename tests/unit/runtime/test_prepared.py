@@ -132,10 +132,10 @@ class Rig:
         self.kinds: list[str] = []
         self.mode = mode
         self.wire: Wire | None = None
+        self.dut.ctl.on_drop = self.prep.dropped  # as the daemon wires it
         if wire:
             self.wire = Wire(self.prep)
             self.prep.offers = self.wire
-            self.dut.ctl.on_drop = self.prep.withdraw
 
     def packet(self, side: Side, ipoc: int) -> RobotPacket:
         here = tuple(float(v) for v in side.commanded)
@@ -431,6 +431,47 @@ def test_with_the_wire_what_it_cannot_send_gets_the_reply_it_would_have_got(mode
     assert rig.dut.ctl.state is State.HOLD
     check("changed", between=lambda ctl: ctl.command("resume"))
     assert rig.dut.ctl.state is State.RUNNING
+
+
+@pytest.mark.parametrize("wire", [False, True])
+def test_after_a_command_the_next_reply_is_prepared_again(wire: bool) -> None:
+    """A command withdraws the reply prepared before it; once the command is done, the event
+    loop prepares the next packet's reply again (ReplyPreparer.dropped).  So that packet is not
+    computed on its arrival, and its reply is the one computed on arrival after the command (with
+    the wire: the withdrawn offer is not the one it sends)."""
+    rig = Rig(wire=wire)
+    rig.into_the_cut()
+    sent = "wire" if wire else "prepared"
+
+    def command(name: str) -> object:
+        def run(ctl: Controller) -> None:
+            ctl.command(name)
+            if ctl is rig.dut.ctl:
+                assert rig.timer.fire()  # the loop's next callback: the preparation again
+
+        return run
+
+    for name, state in (("hold", State.HOLD), ("resume", State.RUNNING)):
+        r, d = rig.step(between=command(name))
+        assert rig.kinds[-1] == sent and same(r, d), name
+        assert rig.dut.ctl.state is state and rig.ref.ctl.state is state
+    assert rig.prep.counts["changed"] == 0
+    outs = [rig.step() for _ in range(50)]
+    assert all(same(r, d) for r, d in outs) and set(rig.kinds[-50:]) == {sent}
+    assert np.any(np.array(outs[-1][1]) != 0)  # resumed: the robot moves again
+    assert np.array_equal(rig.ref.ctl.total, rig.dut.ctl.total)
+
+
+def test_a_packet_before_the_preparation_again_is_computed_on_arrival_and_prepared_once() -> None:
+    rig = Rig(wire=True)
+    rig.into_the_cut()
+    r, d = rig.step(between=lambda ctl: ctl.command("hold"))  # the loop had no time to prepare
+    assert rig.kinds[-1] == "changed" and same(r, d)
+    assert [h for h in rig.timer.handles if not h.cancelled]  # the preparation again, still due
+    seq = rig.prep._seq
+    r, d = rig.step()  # it finds its packet answered; the next is prepared once, as always
+    assert rig.kinds[-1] == "wire" and same(r, d)
+    assert rig.prep._seq == seq + 1  # one offer for it
 
 
 def test_a_command_after_the_wire_sent_its_reply_comes_after_that_packet() -> None:
