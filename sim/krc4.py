@@ -271,15 +271,13 @@ class Krc4Emulator:
                 self.late_next -= 1
                 st.late_sent += 1
                 deadline += self.late_extra_ms / 1000.0
+            # Built before the sleep (the robot last moved at the end of the last cycle), and the
+            # lateness judged just before the send: a stall of this process while it formats the
+            # packet (another thread holding the GIL, a garbage collection) is then our late send,
+            # and the schedule moves on, instead of time taken from the sensor's cycle.
+            pkt = self._packet(ipoc)
             _sleep_until(deadline)
             behind_s = time.perf_counter() - deadline
-            t0 = schedule_after_send(t0, behind_s)
-            if behind_s > OWN_LATENESS_S:
-                st.own_late_sends += 1
-                if behind_s > 0.5 * dt:
-                    st.own_overruns += 1
-                st.max_own_lateness_ms = max(st.max_own_lateness_ms, behind_s * 1000.0)
-            pkt = self._packet(ipoc)
             t_send_ns = time.time_ns()
             if self.drop_next > 0:
                 self.drop_next -= 1
@@ -288,6 +286,12 @@ class Krc4Emulator:
                     sock.sendto(pkt, dest)
                 except OSError:
                     pass  # ICMP "port unreachable" from the last send: nobody listening yet
+            t0 = schedule_after_send(t0, behind_s)
+            if behind_s > OWN_LATENESS_S:
+                st.own_late_sends += 1
+                if behind_s > 0.5 * dt:
+                    st.own_overruns += 1
+                st.max_own_lateness_ms = max(st.max_own_lateness_ms, behind_s * 1000.0)
             st.cycles += 1
             corr = self._await_reply(sock, ipoc, t_send_ns, t0 + (k + 1) * dt, keys)
             if corr is None:

@@ -234,6 +234,9 @@ def _window(cell: CellProcess, warmup_s: float, seconds: float, tick: Any = None
         "late_replies": s1["late_replies"] - s0["late_replies"],
         "wrong_ipoc": s1["wrong_ipoc"] - s0["wrong_ipoc"],
         "rsi_timeouts": s1["rsi_timeouts"] - s0["rsi_timeouts"],
+        # The robot emulator's own late sends (its process stalled): not the target's misses, but
+        # a window with many of them was a rough one for the machine.
+        "robot_late_sends": s1["own_late_sends"] - s0["own_late_sends"],
         "max_consecutive_misses": s1["max_consecutive_misses"],  # since the emulator started
         "latency_us": latency_summary(lat),
         **machine_cpu(cpu0, cpu1),

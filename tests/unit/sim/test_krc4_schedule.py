@@ -14,9 +14,12 @@ from rtctl.sim.krc4 import OWN_LATENESS_S, Krc4Config, Krc4Emulator, Krc4Stats, 
 from rtctl.sim.world import World
 
 
-def run_against_sensor(on_cycle: Callable[[int], None], until_cycles: int) -> tuple[Krc4Stats, int]:
+def run_against_sensor(
+    on_cycle: Callable[[int], None], until_cycles: int, on_packet: Callable[[int], None] | None = None
+) -> tuple[Krc4Stats, int]:
     """The emulator against a sensor thread that answers every packet at once; ``on_cycle(k)``
-    is the emulator's own work each cycle.  Its stats and the cycles it ran."""
+    is the emulator's own work each cycle, ``on_packet(k)`` its own while it builds the packet.
+    Its stats and the cycles it ran."""
     sensor = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sensor.bind(("127.0.0.1", 0))
     sensor.settimeout(0.05)
@@ -42,6 +45,14 @@ def run_against_sensor(on_cycle: Callable[[int], None], until_cycles: int) -> tu
         on_cycle(cycles)
 
     robot.on_cycle = count
+    if on_packet is not None:
+        build = robot._packet
+
+        def built(ipoc: int) -> bytes:
+            on_packet(cycles)
+            return build(ipoc)
+
+        robot._packet = built  # type: ignore[method-assign]
     peer = threading.Thread(target=answer, daemon=True)
     peer.start()
     robot.start()
@@ -70,6 +81,25 @@ def test_a_stall_of_the_emulator_is_not_a_daemon_miss_and_stops_no_robot() -> No
     # at 100).  What the echo peer thread itself misses on a loaded machine is not the point, so
     # the bound is far below the stall and far above a busy scheduler's few.
     assert st.misses < 50, st.summary()
+
+
+def test_a_stall_while_the_emulator_builds_its_packet_is_not_a_daemon_miss() -> None:
+    """Its lateness is judged when it sends: a stall while it formats the packet (another thread
+    of the cell holding the GIL, a garbage collection) moves its schedule on like any other.
+    Judged before the packet was built, each of these 6 ms stalls took the sensor's whole cycle
+    and was counted as a miss."""
+    stalled = set(range(50, 250, 8))  # 25 packets
+
+    def stall(k: int) -> None:
+        if k in stalled:
+            stalled.discard(k)
+            time.sleep(0.006)
+
+    st, cycles = run_against_sensor(lambda _k: None, 300, on_packet=stall)
+    assert cycles >= 300 and not stalled, "the robot stopped cycling"
+    assert st.own_late_sends >= 25 and st.max_own_lateness_ms > 1.5  # 6 ms less the cycle's rest
+    # 25 misses if the stalls were the sensor's; a few of the peer thread's own at most.
+    assert st.misses < 10, st.summary()
 
 
 @pytest.mark.parametrize("late_ms", [0.5, 1.9, 2.5])
