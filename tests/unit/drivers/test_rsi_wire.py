@@ -313,3 +313,40 @@ async def test_a_wire_that_keeps_an_offer_without_a_word_is_given_up(
     assert link.wire_state == "lost" and "neither forwarded its packet nor gave it back" in lost[0]
     reply = await ask(robot, link.bound_port, 4715)
     assert b'X="0.02000"' in reply and handler.ipocs == [4715]
+
+
+def test_while_it_spins_the_wire_rehearses_again_no_more_often_than_its_period(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """In this process, on the wire's own warm-up: an offer due in 5 ms, a 5 ms spin, and the
+    packet 8 ms after the offer.  The check is rehearsed from the spin's start on, again and again
+    until the packet comes (the first rehearsal, at the spin's start, as before), and never
+    closer together than rsi_wire.REHEARSE_EVERY_NS: a packet rarely waits for one."""
+    from rtctl.drivers import rsi_wire
+
+    times_ns: list[int] = []
+    monkeypatch.setattr(rsi_wire, "_rehearse", lambda _sample, _slot: times_ns.append(time.monotonic_ns()))
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    udp.bind(("127.0.0.1", 0))
+    robot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    slot = rsi_wire.OfferSlot.create()
+    try:
+        warmup = rsi_wire._Warmup(udp, slot, rehearse=True, spin_ns=5_000_000)
+        warmup.sample = packet(4711)
+        t0_ns = time.monotonic_ns()
+        slot.offer(1, 4715, 0, FAR_NS, b"<Sen/>", t0_ns + 5_000_000)
+        send = threading.Timer(0.008, lambda: robot.sendto(packet(4715), udp.getsockname()))
+        send.start()
+        assert warmup.until_packet() is True  # warmed up for it
+        send.join()
+    finally:
+        slot.close()
+        udp.close()
+        robot.close()
+    assert times_ns and times_ns[0] >= t0_ns  # not before the spin (due - 5 ms = now)
+    assert len(times_ns) >= 10, len(times_ns)  # ~100 in 3 ms; 10 on the most stalled machine
+    # Each one 25 µs after the clock read for the last (stamped here a little later, and a thread
+    # of this test may hold the GIL in between, so single gaps can look shorter; the count cannot
+    # exceed the span's 25 µs steps): back to back there would be hundreds more.
+    span_ns = times_ns[-1] - times_ns[0]
+    assert len(times_ns) <= span_ns / rsi_wire.REHEARSE_EVERY_NS + 2, (len(times_ns), span_ns)
