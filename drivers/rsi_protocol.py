@@ -106,12 +106,7 @@ def fast_head(data: bytes) -> FastHead | None:
     A datagram it accepts is valid as a whole (see ``_NUM``); :func:`fast_packet` reads the rest.
     """
     m = _FAST.fullmatch(data)
-    if m is None:
-        return None
-    ipoc = int(m.group(26))
-    if ipoc > _IPOC_MAX:
-        raise ProtocolError("IPOC out of range")
-    return ipoc, int(m.group(25)), m
+    return None if m is None else (*_ipoc_delay(m), m)
 
 
 def fast_check(data: bytes) -> tuple[int, int] | None:
@@ -119,12 +114,15 @@ def fast_check(data: bytes) -> tuple[int, int] | None:
     from: what the wire process needs before its send (drivers/rsi_wire.py).  It accepts exactly
     what fast_head accepts (tests/fuzz/test_rsi_fuzz.py)."""
     m = _FAST_CHECK.fullmatch(data)
-    if m is None:
-        return None
-    ipoc = int(m.group(2))
+    return None if m is None else _ipoc_delay(m)
+
+
+def _ipoc_delay(m: re.Match[bytes]) -> tuple[int, int]:
+    """The IPOC and Delay of a fast-shape match: its last two groups, in either pattern."""
+    ipoc = int(m.group(m.re.groups))
     if ipoc > _IPOC_MAX:
         raise ProtocolError("IPOC out of range")
-    return ipoc, int(m.group(1))
+    return ipoc, int(m.group(m.re.groups - 1))
 
 
 def fast_packet(head: FastHead) -> RobotPacket:
