@@ -43,6 +43,7 @@ from rtctl.errors import ProtocolError
 SLOT_BYTES = 4096
 _HEAD = struct.Struct("<Iqqqqq")  # reply length, offer number, IPOC, Delay, deadline, due (ns)
 _FIT_AT, _FIT = 12, struct.Struct("<qqq")  # in _HEAD: IPOC, Delay, deadline (what take compares)
+_REPLY = struct.Struct("<Iq")  # in _HEAD, first: reply length, offer number (what take sends)
 _REPLY_AT = 64
 
 # A forward: answered?, warmed up for?, offer number, rx and tx times (ns, CLOCK_MONOTONIC), datagrams
@@ -114,10 +115,10 @@ class OfferSlot:
             return None  # no open offer (withdrawn, or not made yet)
         # Read again now that it is ours: what was read before the token may have been the
         # last offer's, or the next one's being written.
-        n, seq, o_ipoc, o_delay, deadline, _due = _HEAD.unpack_from(self._mem, 0)
-        if ipoc != o_ipoc or delay != o_delay or t_rx_ns > deadline:
+        if not self._fits(ipoc, delay, t_rx_ns):
             os.eventfd_write(self.token_fd, 1)  # not ours to send: back to the daemon
             return None
+        n, seq = _REPLY.unpack_from(self._mem, 0)
         return seq, self._mem[_REPLY_AT : _REPLY_AT + n]
 
     def due_hint(self) -> int:

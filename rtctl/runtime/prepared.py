@@ -182,8 +182,7 @@ class ReplyPreparer:
         p = self._prepared
         if p is None or p.generation == self.ctl.generation:
             return  # its packet came meanwhile (and was answered on arrival), or nothing changed
-        self.ctl.discard(p)  # the drop put back what it changed; this forgets it
-        self._prepared = None
+        self._prepared = None  # the drop put back what it changed already (Controller._drop_prepared)
         self.prepare_now()
 
     def compute(self, pkt: RobotPacket, t_rx_ns: int) -> tuple[float, ...]:
