@@ -72,10 +72,6 @@ def _fast_re(number: str) -> re.Pattern[bytes]:
 # pattern, so the datagram is not decoded; strict enough that what it takes is well-formed XML
 # that the full parser reads the same (tests/fuzz/test_rsi_fuzz.py).
 _FAST = _fast_re(_NUM)
-# The same shape, with only Delay and IPOC captured: the wire process's check (fast_check).
-# Marking 24 groups is a third of the match's time, and the wire reads no pose before its send.
-_FAST_CHECK = _fast_re(_NUMBER)
-
 _IPOC_MAX = 2**63 - 1
 # Integers on the wire (IPOC, Delay) are ASCII digits, at most 20 of them (2**64 has 20): not
 # str.isdigit(), which also accepts "²" that int() then refuses, and a bound, so that int() never
@@ -107,14 +103,6 @@ def fast_head(data: bytes) -> FastHead | None:
     """
     m = _FAST.fullmatch(data)
     return None if m is None else (*_ipoc_delay(m), m)
-
-
-def fast_check(data: bytes) -> tuple[int, int] | None:
-    """:func:`fast_head`'s check and its IPOC and Delay, without the match the poses are read
-    from: what the wire process needs before its send (drivers/rsi_wire.py).  It accepts exactly
-    what fast_head accepts (tests/fuzz/test_rsi_fuzz.py)."""
-    m = _FAST_CHECK.fullmatch(data)
-    return None if m is None else _ipoc_delay(m)
 
 
 def _ipoc_delay(m: re.Match[bytes]) -> tuple[int, int]:

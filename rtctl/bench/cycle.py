@@ -41,7 +41,6 @@ import numpy as np
 from rtctl.examples import thesis_cut_path
 from rtctl.path import save_path
 from rtctl.recording import read_header
-from rtctl.runtime.config import RsiConfig
 from rtctl.runtime.rt import RtConfig
 from rtctl.testing.host import CpuTimes, busy_share, steal_share
 from rtctl.testing.procs import CellProcess, DaemonProcess, _Proc, free_port, temp_workdir
@@ -329,13 +328,8 @@ def bench_daemon(work: Path, args: argparse.Namespace, bound_s: float) -> dict[s
         stack.enter_context(cell)
         lead = args.prepare_lead_ms
         config: dict[str, Any] = {"rt": {"hold_cpu_awake": args.cpu_awake == "held"}}
-        config["rsi"] = {
-            "rehearse": args.rehearse == "on",
-            "wire_process": args.wire == "process",
-            "wire_spin_us": args.wire_spin_us,
-        }
         if lead is not None:
-            config["rsi"]["prepare_lead_ms"] = lead
+            config["rsi"] = {"prepare_lead_ms": lead}
         daemon = DaemonProcess(
             work, port, cell.tracker_port, "--path", str(args.path), max_seconds=bound_s, config=config
         )
@@ -377,8 +371,7 @@ def bench_daemon(work: Path, args: argparse.Namespace, bound_s: float) -> dict[s
                 daemon.api("start")
 
         out = _window(cell, args.warmup_s, args.seconds, tick)
-        link = daemon.api("status")["link"]  # the wire process, as the status names it
-        out["wire"] = {k: link.get(k) for k in ("wire", "wire_dropped", "wire_warmed")}
+        out["reply_watch"] = daemon.api("status")["reply_watch"]  # stalls of its event loop
         daemon.stop()
         rec = _recording_window(daemon.recording(), *out["t_mono_ns"])
     return out | rec | loops | {"alarms": alarms}
@@ -454,23 +447,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "free: neither does",
     )
     parser.add_argument(
-        "--rehearse", choices=("on", "off"), default="on", help="the daemon's rsi.rehearse (default on)"
-    )
-    parser.add_argument(
-        "--wire",
-        choices=("process", "loop"),
-        default="process",
-        help="process: the daemon's prepared replies go out from its wire process (rsi.wire_process, "
-        "the default); loop: its event loop reads the socket",
-    )
-    parser.add_argument(
-        "--wire-spin-us",
-        type=float,
-        default=RsiConfig().wire_spin_us,
-        help="the daemon's rsi.wire_spin_us: its wire stays awake this long around each packet "
-        f"(default {RsiConfig().wire_spin_us:g}; 0: it sleeps until the packet)",
-    )
-    parser.add_argument(
         "--cpus",
         choices=("shared", "split"),
         default="shared",
@@ -501,8 +477,6 @@ def run(args: argparse.Namespace) -> int:
         "sched": f"SCHED_FIFO {FIFO_SENSOR} (robot {FIFO_ROBOT})" if args.fifo else "SCHED_OTHER",
         "cpu_awake": args.cpu_awake,
         "cpus": _cpus_text(cpu_split(args)),
-        "wire": args.wire,
-        "wire_spin_us": args.wire_spin_us,
         "command": "rtctl bench cycle "
         + " ".join(sys.argv[3:] if sys.argv[1:3] == ["bench", "cycle"] else []),
     }
@@ -530,8 +504,7 @@ def run(args: argparse.Namespace) -> int:
         f"{m['nproc']} × {m['cpu']}, kernel {m['kernel']}, Python {m['python']}, loop {args.loop}, "
         f"{info['sched']}, "
         + ("CPUs held awake" if info["cpu_awake"] == "held" else "CPUs free to sleep")
-        + f", {info['cpus']}, the daemon's replies from its "
-        + ("wire process" if args.wire == "process" else "event loop")
+        + f", {info['cpus']}"
     )
     print(f"load: {info['load'] or 'none added'}; loadavg before {info['loadavg_before']}")
     print(format_table(results))
@@ -546,7 +519,7 @@ def run(args: argparse.Namespace) -> int:
                 f"; in-daemon rx→sendto p50 {pr['p50']:.0f} µs p99.9 {pr['p99.9']:.0f} µs max "
                 f"{pr['max']:.0f} µs; path restarts {r['restarts']}, resumes {r['resumes']}, fault "
                 f"recoveries {r['fault_recoveries']}, alarms {r['alarms']}; states {r['states']}; "
-                f"replies {r['reply_kinds']}; wire {r['wire']}"
+                f"replies {r['reply_kinds']}; reply watch {r['reply_watch']}"
             )
         print(f"{name}: {goal_verdict(r)} the goal (p99.9 < 1 ms, no late reply); {extra}")
     return 0

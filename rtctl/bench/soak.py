@@ -6,7 +6,7 @@ keeps one core busy, and the bench polls ``status`` twice a second like the TUI.
 
 - **late replies** and **reply latency** percentiles as the robot measured them (kernel receive
   stamp of each reply), for the whole window and per slice of the run, so drift shows;
-- **memory**: the daemon's RSS, its wire process's included (drivers/rsi_wire.py), sampled every
+- **memory**: the daemon's RSS, sampled every
   ``--sample-s``; the least-squares slope after the first slice must be flat
   (``--max-rss-slope-kb-min``);
 - **nothing lost**: cycles the robot sent while the daemon listened = cycles the daemon received
@@ -25,7 +25,7 @@ import shutil
 import subprocess
 import sys
 import time
-from contextlib import ExitStack, suppress
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -59,15 +59,6 @@ def rss_kb(pid: int) -> int | None:
     except OSError:
         return None
     return None
-
-
-def children(pid: int) -> list[int]:
-    """The processes ``pid`` started (the daemon's wire process), or [] if it is gone."""
-    kids: list[int] = []
-    with suppress(OSError):  # gone, or gone while being read
-        for task in Path(f"/proc/{pid}/task").iterdir():
-            kids += [int(c) for c in (task / "children").read_text().split()]
-    return kids
 
 
 def slope_per_min(t_s: list[float], kb: list[int]) -> float:
@@ -160,17 +151,14 @@ def soak(work: Path, args: argparse.Namespace) -> dict[str, Any]:
         rss_t: list[float] = []
         rss: list[int] = []
         cell_rss: list[int] = []
-        wire_rss: list[int] = []
         next_sample = t0
         while (now := time.monotonic()) - t0 < window_s:
             if now >= next_sample:
                 kb = rss_kb(daemon.proc.pid)
                 if kb is None:
                     raise RuntimeError(f"daemon died during the soak:\n{daemon.output()[-3000:]}")
-                wire_kb = sum(rss_kb(c) or 0 for c in children(daemon.proc.pid))
                 rss_t.append(now - t0)
-                rss.append(kb + wire_kb)
-                wire_rss.append(wire_kb)
+                rss.append(kb)
                 cell_rss.append(rss_kb(cell.proc.pid) or 0)
                 next_sample += args.sample_s
             op.tick()
@@ -215,7 +203,6 @@ def soak(work: Path, args: argparse.Namespace) -> dict[str, Any]:
         },
         "rss_kb_series": list(zip([round(t, 1) for t in rss_t], rss, strict=True)),
         "emulator_rss_kb": {"first": cell_rss[0], "last": cell_rss[-1]},
-        "wire_rss_kb": {"first": wire_rss[0], "last": wire_rss[-1]},  # in rss_kb as well
         "counts": {
             "robot_sent": robot["cycles"],
             "robot_sent_before_daemon_listened": robot["unanswered_before_connect"]
@@ -266,8 +253,7 @@ def format_report(info: dict[str, Any], r: dict[str, Any]) -> str:
         "  by slice (p50/p99.9 µs): "
         + "  ".join(f"{s['p50']:.0f}/{s['p99.9']:.0f}" for s in r["latency_us_by_slice"]),
         f"  daemon RSS kB: first {r['rss_kb']['first']}  last {r['rss_kb']['last']}  "
-        f"max {r['rss_kb']['max']}  slope {r['rss_kb']['slope_kb_per_min']} kB/min  "
-        f"(its wire process: first {r['wire_rss_kb']['first']}  last {r['wire_rss_kb']['last']})",
+        f"max {r['rss_kb']['max']}  slope {r['rss_kb']['slope_kb_per_min']} kB/min",
         f"  cycles: robot sent {c['robot_sent_while_listening']} (+{c['robot_sent_before_daemon_listened']} "
         f"before the daemon listened; {c['robot_start_up_packets_answered_late']} start-up packets "
         f"answered late), daemon received {c['daemon_received']}, recorded {c['recorded']}",

@@ -49,20 +49,6 @@ class RsiConfig:
     # Each reply is computed this long before its packet is due and sent the moment the packet
     # has been checked (rtctl/runtime/prepared.py, docs/control.md); 0: computed on arrival.
     prepare_lead_ms: float = 1.0
-    # Once the reply is prepared, run the packet check on a packet the robot sent, so that the
-    # next one finds its code in the CPU's caches (drivers/rsi.py, RsiLink.rehearse; with the
-    # wire process, the wire does it once it sees the offer: drivers/rsi_wire.py, serve).
-    rehearse: bool = True
-    # Send the prepared replies from a process of their own, which waits for nothing but the
-    # robot (drivers/rsi_wire.py, rtctl/runtime/wire.py); false: this process's event loop reads
-    # the socket.  Only with prepare_lead_ms > 0 and Cartesian corrections (nothing is prepared
-    # in joint mode).
-    wire_process: bool = True
-    # The wire process stays awake (polls the socket without sleeping) from this long before each
-    # packet is due until as long after it: a CPU that slept runs the packet's check 2-3 times
-    # slower (drivers/rsi_wire.py, _Warmup).  It costs up to twice this much CPU time per cycle;
-    # 0: the wire sleeps until the packet.
-    wire_spin_us: float = 200.0
 
     def __post_init__(self) -> None:
         if not 0 < self.listen_port < 65536:
@@ -72,12 +58,6 @@ class RsiConfig:
             raise ConfigError(
                 f"rsi.prepare_lead_ms: must be in [0, rsi.cycle_ms - 1 = {self.cycle_ms - 1}) "
                 f"(got {self.prepare_lead_ms})"
-            )
-        # The spin must end before the next packet's: at most half a cycle on either side.
-        if not 0.0 <= self.wire_spin_us <= self.cycle_ms * 500.0:
-            raise ConfigError(
-                f"rsi.wire_spin_us: must be in [0, rsi.cycle_ms / 2 = {self.cycle_ms * 500.0:g} µs] "
-                f"(got {self.wire_spin_us})"
             )
 
 

@@ -12,6 +12,7 @@ RSI on a new robot comes before any tracker is set up.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import functools
 import logging
 import os
@@ -26,12 +27,12 @@ from typing import Any, TypeVar
 
 from rtctl.api import ApiServer, default_socket_path
 from rtctl.drivers.rsi import RsiLink, builder_for
+from rtctl.drivers.rsi_watch import WatchCounters
 from rtctl.drivers.spindle import Spindle
 from rtctl.drivers.tracker import Tracker
 from rtctl.errors import DeviceError, PathFileError, RtctlError, SafetyError
 from rtctl.path import ToolPath, load_path
 from rtctl.pathread import allowed_dirs, read_path_file
-from rtctl.runtime import wire
 from rtctl.runtime.config import Config
 from rtctl.runtime.control import Controller
 from rtctl.runtime.devices import make_spindle, make_tracker
@@ -209,6 +210,9 @@ class Daemon:
             # How the replies were made: prepared before their packet, or computed on arrival
             # and why (rtctl/runtime/prepared.py).
             "replies": reply_counts(self.preparer.counts if self.preparer else None, ctl.stats.cycles),
+            # The reply path's liveness check (drivers/rsi_watch.py): how often the event loop
+            # stalled with a packet waiting, and the packets the watch answered "stay still".
+            "reply_watch": dataclasses.asdict(link.watch.counters if link.watch else WatchCounters()),
             "error_mm": None if ctl.stats.err_norm_mm != ctl.stats.err_norm_mm else ctl.stats.err_norm_mm,
             "correction_total": [round(float(v), 4) for v in ctl.total],
             "last_processing_us": link.counters.last_reply_ns / 1000.0,
@@ -226,12 +230,6 @@ class Daemon:
                         "handler_errors",
                     )
                 },
-                # The wire process (drivers/rsi_wire.py): "off", "process", or "lost" (the daemon
-                # reads the socket again), the datagrams it could not hand over, and those it
-                # warmed up for before they came (rsi.rehearse, rsi.wire_spin_us).
-                "wire": link.wire_state,
-                "wire_dropped": link.wire_dropped,
-                "wire_warmed": link.wire_warmed,
             },
             "tracker": self._tracker_status(now),
             "alarms": [{"code": a.code, "message": a.message, "acked": a.acked} for a in ctl.alarms[-10:]],
@@ -359,38 +357,25 @@ class Daemon:
             apply_rt(cfg.rt)
             stack.enter_context(CpuWakeupHold(cfg.rt))  # until the daemon stops
             r = cfg.rsi
-            # The wire process sends prepared replies: with none (lead 0, joint mode) it has no job.
-            wired = r.wire_process and r.prepare_lead_ms > 0 and r.correction == "cartesian"
             builder = builder_for(
                 r.sentype, r.correction, r.cartesian_element, r.joint_element, r.with_stop, r.digital_out
             )
+            loop = asyncio.get_running_loop()
+            self.preparer = ReplyPreparer(ctl, builder, r.prepare_lead_ms, loop.call_later)
+            ctl.on_drop = self.preparer.dropped  # prepare again once a command has changed things
             self.link = await stack.enter_async_context(
                 RsiLink(
                     r.listen_host,
                     r.listen_port,
                     r.robot_address,
-                    ctl.cycle,
-                    ctl.hold_correction,
+                    self.preparer,
                     builder,
                     r.max_datagram_bytes,
                     self.recorder.stamp_tx if self.recorder else None,
-                    wire.command(cfg.rt, r.rehearse, r.wire_spin_us) if wired else None,
+                    r.cycle_ms,
+                    on_stall=lambda why: ctl.raise_alarm("reply_path", why),
                 )
             )
-            self.link.on_wire_lost = lambda why: ctl.raise_alarm("rsi_wire", why)
-            if r.prepare_lead_ms > 0:
-                loop = asyncio.get_running_loop()
-                self.preparer = ReplyPreparer(ctl, builder, r.prepare_lead_ms, loop.call_later)
-                self.link.handler = self.preparer.compute
-                self.link.prepared = self.preparer
-                self.link.after_reply = self.preparer.after_reply
-                ctl.on_drop = self.preparer.dropped  # withdraw the offer, and prepare again
-                if wired:
-                    self.preparer.offers = self.link
-                if r.rehearse:
-                    self.preparer.rehearse = self.link.rehearse
-            elif ctl.estimator is not None:
-                self.link.after_reply = ctl.after_reply
             a = cfg.api
             await stack.enter_async_context(
                 ApiServer(
@@ -407,7 +392,8 @@ class Daemon:
                 self.telemetry = await stack.enter_async_context(
                     Telemetry(cfg.mqtt, on_command=self._mqtt_command if cfg.mqtt.commands else None)
                 )
-            self.watchdog = await stack.enter_async_context(Watchdog(notifier))
+            link = self.link
+            self.watchdog = await stack.enter_async_context(Watchdog(notifier, healthy=lambda: link.healthy))
             if self.path_file is not None:
                 ctl.load_path(await self._in_background(load_path, self.path_file))  # the RSI link is up
                 ctl.command("arm")

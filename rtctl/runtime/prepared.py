@@ -26,14 +26,6 @@ A prepared reply is not used, and the packet's reply is computed on arrival as b
 Nothing is lost either way: a reply not used is discarded and the controller put back as it was
 before the preparation (:meth:`Controller.discard`).
 
-With the wire process (drivers/rsi_wire.py, ``rsi.wire_process``) the prepared reply is also
-offered to it (``offers``, the link): the wire sends it the moment the packet is checked, without
-waiting for this event loop, and the link then books it (:meth:`taken`, :meth:`committed`).
-Whatever would make the reply wrong (a command, an alarm: everything that changes the
-controller's generation) withdraws the offer first (:meth:`dropped`, through
-``Controller.on_drop``); if the wire had sent it already, its packet is booked before.  Once the
-change is made, the reply is prepared again and offered anew.
-
 docs/control.md says why the cycle of delay the prepared reply adds is safe.
 """
 
@@ -44,9 +36,9 @@ import logging
 import time
 from collections import Counter
 from collections.abc import Callable
-from typing import Protocol
 
 from rtctl.drivers.rsi_protocol import ReplyBuilder, RobotPacket
+from rtctl.errors import RobotLinkError
 from rtctl.runtime.control import Controller, Prepared
 
 log = logging.getLogger(__name__)
@@ -77,18 +69,9 @@ def reply_counts(counts: dict[str, int] | None, cycles: int) -> dict[str, int]:
     return {k: counts.get(k, 0) for k in KINDS}
 
 
-class Offers(Protocol):
-    """Where a prepared reply is offered to the wire process (drivers/rsi.py, RsiLink)."""
-
-    def offer(
-        self, seq: int, ipoc: int, delay: int, deadline_ns: int, reply: bytes, due_ns: int = 0
-    ) -> bool: ...
-
-    def withdraw(self, seq: int) -> None: ...
-
-
 class ReplyPreparer:
-    """Prepares each reply ``lead_ms`` before its packet is due; the link takes it on arrival."""
+    """What answers the robot (drivers/rsi.py, Replies): each reply prepared ``lead_ms`` before
+    its packet is due, taken on arrival; with ``lead_ms`` 0 every reply is computed on arrival."""
 
     def __init__(
         self,
@@ -113,22 +96,21 @@ class ReplyPreparer:
         self._not_prepared = "first"  # why there is no prepared reply, for the next packet
         self._kind = "first"  # why this packet's reply is computed on arrival (compute())
         self._pending: Prepared | None = None  # taken, to be committed once sent
-        self.rehearse: Callable[[], None] | None = None  # the link's, run once a reply is ready
-        self.offers: Offers | None = None  # the wire process's slot (the link), when there is one
-        self._seq = 0  # offers made
-        self._open: int | None = None  # the offer the wire may still send
         self._redo: asyncio.TimerHandle | None = None  # the preparation again after a drop (dropped())
 
-    # ----- the link's side (drivers/rsi.py, PreparedReplies) -----
+    # ----- the link's side (drivers/rsi.py, Replies) -----
 
     def take(self, ipoc: int, delay: int | None, t_rx_ns: int) -> bytes | None:
         """The prepared reply's bytes if they fit the packet with this IPOC and Delay (then send
         them), else None.  The link has checked the packet; its numbers are read after the send."""
+        if self.lead_ns == 0:
+            self._kind = "off"
+            self.counts["off"] += 1
+            return None
         if ipoc == self._last_ipoc:
             self._kind = "repeat"
             self.counts["repeat"] += 1
             return None  # and the offer for the next packet stays
-        self.withdraw()  # the wire passed this packet: this side answers it, and no one else
         self._observe(ipoc, t_rx_ns)
         p, self._prepared = self._prepared, None
         if p is None:
@@ -145,35 +127,19 @@ class ReplyPreparer:
     def committed(self, pkt: RobotPacket, t_rx_ns: int) -> None:
         """The prepared reply went out: the packet's bookkeeping, then the next preparation."""
         p, self._pending = self._pending, None
-        assert p is not None, "committed() without a reply from take()"
+        if p is None:  # a bug in the link: nothing was taken, so there is nothing to book
+            raise RobotLinkError("committed() without a reply from take()")
         self.counts["prepared"] += 1
         self.ctl.commit(p, pkt, t_rx_ns)
 
-    def taken(self, seq: int, ipoc: int, t_rx_ns: int) -> None:
-        """The wire process sent offer ``seq`` for the packet with this IPOC: as :meth:`take`
-        when the reply fits (the wire checked what take checks, and a withdrawal came too late)."""
-        if self._open == seq:
-            self._open = None
-        self._observe(ipoc, t_rx_ns)
-        p, self._prepared = self._prepared, None
-        assert p is not None and p.ipoc == ipoc and seq == self._seq, f"offer {seq} is not the one prepared"
-        self._pending = p
-
-    def withdraw(self) -> None:
-        """The offer, if one is open, is not to be sent (:meth:`dropped`, and :meth:`take`)."""
-        seq, self._open = self._open, None
-        if seq is not None and self.offers is not None:
-            self.offers.withdraw(seq)  # books the packet first if the wire sent it already
-
     def dropped(self) -> None:
-        """The controller's generation is about to change (Controller.on_drop: a command, an
-        alarm): the offer is withdrawn, and once the change is made, the reply to the next packet
-        is prepared again, if that packet has not come by then.
+        """The controller's generation changed (Controller.on_drop: a command, an alarm): once
+        the change is made, the reply to the next packet is prepared again, if that packet has
+        not come by then.
 
         Without this, the packet after an operator's command or a path restart would be computed
         on its arrival (``changed``), in an event loop that may still be busy with the command.
         """
-        self.withdraw()
         if self._prepared is not None and self._call_later is not None and self._redo is None:
             self._redo = self._call_later(0.0, self._prepare_again)  # after the change, not inside it
 
@@ -188,6 +154,10 @@ class ReplyPreparer:
     def compute(self, pkt: RobotPacket, t_rx_ns: int) -> tuple[float, ...]:
         """The fallback: this packet's reply computed on its arrival (the link's handler)."""
         return self.ctl.cycle(pkt, t_rx_ns, reply=self._kind)
+
+    def hold(self) -> tuple[float, ...]:
+        """The reply values that keep the robot still (a malformed packet's answer)."""
+        return self.ctl.hold_correction()
 
     def after_reply(self) -> None:
         """The reply is out: deferred work, then the timer for the next preparation."""
@@ -216,8 +186,7 @@ class ReplyPreparer:
         return None
 
     def _deadline_ns(self, p: Prepared) -> int:
-        """The last arrival a prepared reply is still sent to (after it: ``stale``), by this side
-        and by the wire alike.
+        """The last arrival a prepared reply is still sent to (after it: ``stale``).
 
         A packet that comes late does not make its reply wrong: the reply is for the robot's
         instant, its IPOC, whenever the packet reaches us.  The tracker's staleness limit, too, is
@@ -243,7 +212,7 @@ class ReplyPreparer:
         self._t_est_ns, self._last_ipoc = est, ipoc
 
     def _schedule(self) -> None:
-        if self._call_later is None or self._t_est_ns is None or self._last_ipoc is None:
+        if self._call_later is None or self.lead_ns == 0 or self._t_est_ns is None or self._last_ipoc is None:
             return
         if self._prepared is not None:
             return  # prepared already (this reply answered a repeated packet)
@@ -268,10 +237,3 @@ class ReplyPreparer:
             return
         self._prepared = p
         self._reply = self.builder.build(ipoc, p.out)
-        if self.offers is not None:
-            self._seq += 1
-            if self.offers.offer(self._seq, ipoc, p.delay, self._deadline_ns(p), self._reply, p.t_due_ns):
-                self._open = self._seq
-                return  # the wire warms nothing of this process's: nothing to rehearse
-        if self.rehearse is not None:
-            self.rehearse()

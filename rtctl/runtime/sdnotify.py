@@ -18,7 +18,7 @@ import contextlib
 import os
 import socket
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from types import TracebackType
 from typing import Self
 
@@ -93,11 +93,18 @@ class Watchdog:
     """``async with Watchdog(notifier) as wd:`` runs the ping task; the loop calls ``wd.loop_alive()``.
 
     ``period_s`` defaults to the notifier's (half of WATCHDOG_USEC); without a watchdog the task is
-    not started and loop_alive stays a cheap store.
+    not started and loop_alive stays a cheap store.  ``healthy``: pings are withheld while it says
+    no, too (the reply path's liveness check, when it cannot answer the robot itself).
     """
 
-    def __init__(self, notifier: Notifier, period_s: float | None = None) -> None:
+    def __init__(
+        self,
+        notifier: Notifier,
+        period_s: float | None = None,
+        healthy: Callable[[], bool] = lambda: True,
+    ) -> None:
         self.notifier = notifier
+        self.healthy = healthy
         self.period_s = period_s if period_s is not None else notifier.watchdog_period_s
         self.pings = 0
         self.missed = 0  # periods in which the loop did not report: pings withheld
@@ -124,7 +131,7 @@ class Watchdog:
     async def _run(self, period_s: float) -> None:
         while True:
             await asyncio.sleep(period_s)
-            if time.monotonic() - self._alive_s <= period_s:
+            if time.monotonic() - self._alive_s <= period_s and self.healthy():
                 if self.notifier.watchdog():
                     self.pings += 1
             else:

@@ -48,6 +48,7 @@ EXAMPLE_STATUS: dict[str, Any] = {
         "repeat": 0,
         "off": 0,
     },
+    "reply_watch": {"stalls": 0, "answered": 0, "longest_stall_ms": 0.0},
     "error_mm": 0.0231,
     "correction_total": [0.4123, -1.2031, 0.0512, 0.0012, -0.0031, 0.0104],
     "last_processing_us": 212.5,
@@ -60,9 +61,6 @@ EXAMPLE_STATUS: dict[str, Any] = {
         "no_ipoc": 0,
         "oversized": 0,
         "handler_errors": 0,
-        "wire": "process",
-        "wire_dropped": 0,
-        "wire_warmed": 0,
     },
     "tracker": {
         "used": True,

@@ -41,6 +41,7 @@ KNOWN_FIELDS = frozenset(
         "robot_late_count",
         "rsi_restarts",
         "replies",
+        "reply_watch",
         "error_mm",
         "correction_total",
         "last_processing_us",
@@ -154,6 +155,10 @@ def cycle_table(status: Mapping[str, Any]) -> Table:
     restarts = num(status.get("rsi_restarts"))
     if restarts:  # the robot switched RSI on again (its Timeout, or the operator): worth a line
         g.add_row("RSI restarts", Text(fmt(restarts, ".0f"), style="bold yellow"))
+    watch = mapping(status.get("reply_watch"))
+    if num(watch.get("stalls")):  # the event loop stalled and the watch answered: worth a line
+        stalls = f"{fmt(watch.get('stalls'), '.0f')}, longest {fmt(watch.get('longest_stall_ms'), '.0f', 'ms')}"
+        g.add_row("loop stalls", Text(stalls, style="bold red"))
     g.add_row("cycles", fmt(status.get("cycles"), ".0f"))
     g.add_row("rx / tx", f"{fmt(link.get('received'), '.0f')} / {fmt(link.get('replied'), '.0f')}")
     bad = {k: v for k, v in link.items() if k not in ("received", "replied") and num(v)}

@@ -43,6 +43,7 @@ with atheris.instrument_imports(include=["rtctl"]):
     from rtctl.recording import load_recording
     from rtctl.runtime.config import Config, load_config
     from rtctl.runtime.control import Controller
+    from rtctl.runtime.prepared import ReplyPreparer
 
 STRICT = "--strict" in sys.argv
 if STRICT:
@@ -84,14 +85,8 @@ def _make_link() -> tuple[RsiLink, _Transport]:
         robot=replace(cfg.robot, model="none"),
     )
     ctl = Controller(cfg, None)
-    link = RsiLink(
-        "127.0.0.1",
-        0,
-        "127.0.0.1",
-        ctl.cycle,
-        ctl.hold_correction,
-        builder_for("ImFree", "cartesian", "RKorr", "AK", False, None),
-    )
+    builder = builder_for("ImFree", "cartesian", "RKorr", "AK", False, None)
+    link = RsiLink("127.0.0.1", 0, "127.0.0.1", ReplyPreparer(ctl, builder, 0.0), builder)
     tr = _Transport()
     link._transport = tr  # type: ignore[assignment,unused-ignore]
     return link, tr

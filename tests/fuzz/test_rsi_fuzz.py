@@ -24,7 +24,6 @@ from rtctl.drivers.rsi_protocol import (
     JOINT,
     RobotPacket,
     extract_ipoc,
-    fast_check,
     fast_head,
     fast_packet,
     parse_fast,
@@ -150,23 +149,6 @@ def test_a_datagram_the_hot_path_accepts_is_valid_whole(data: bytes) -> None:
     assert pkt == parse_full(data)
 
 
-@given(st.one_of(valid_packets(), reordered_packets()).flatmap(lambda d: mutated(d)))
-@example(rob(8).replace(b"<IPOC>8", b"<IPOC>" + str(2**63).encode()))
-@example(rob(8).replace(b'X="1470.0000"', b'X="1470.0000e7"'))
-@example(rob(8, delay=3))
-@example(rob(8) + b"<Rob/>")
-def test_the_wire_check_accepts_what_the_hot_path_accepts(data: bytes) -> None:
-    """The wire process sends on ``fast_check``'s word, the daemon reads the packet with
-    ``fast_head`` after: the two must accept the same datagrams and read the same IPOC and Delay."""
-    try:
-        head = fast_head(data)
-    except ProtocolError as exc:
-        with pytest.raises(ProtocolError, match=str(exc)):
-            fast_check(data)
-        return
-    assert fast_check(data) == (None if head is None else head[:2])
-
-
 @given(valid_packets())
 def test_valid_packets_take_the_fast_path_and_agree_with_the_full_parser(data: bytes) -> None:
     fast = parse_fast(data)
@@ -264,20 +246,12 @@ def running_link() -> tuple[RsiLink, Controller, FakeTransport, list[int], Timer
         recorder=replace(cfg.recorder, enabled=False),
     )
     ctl = Controller(cfg, None)
-    link = RsiLink(
-        "127.0.0.1",
-        0,
-        ROBOT[0],
-        ctl.cycle,
-        ctl.hold_correction,
-        builder_for("ImFree", "cartesian", "RKorr", "AK", False, None),
-        max_datagram_bytes=cfg.rsi.max_datagram_bytes,
-    )
+    builder = builder_for("ImFree", "cartesian", "RKorr", "AK", False, None)
+    timer = Timer()
+    prep = ReplyPreparer(ctl, builder, 1.0, timer)  # reply-first at its 1 ms lead  # type: ignore[arg-type]
+    link = RsiLink("127.0.0.1", 0, ROBOT[0], prep, builder, max_datagram_bytes=cfg.rsi.max_datagram_bytes)
     tr = FakeTransport()
     link._transport = tr  # type: ignore[assignment,unused-ignore]
-    timer = Timer()
-    prep = ReplyPreparer(ctl, link.builder, 1.0, timer)  # reply-first at its 1 ms lead  # type: ignore[arg-type]
-    link.handler, link.prepared, link.after_reply = prep.compute, prep, prep.after_reply
     ipoc = 1000
     for _ in range(MIN_SESSION_CYCLES):  # a steady RSI session: motion may start
         timer.fire()

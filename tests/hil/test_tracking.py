@@ -60,13 +60,13 @@ def test_estimator_tracks_better_than_raw_samples(rtctl_cell, rtctl_daemon) -> N
     print(f"true path error RMS: raw samples {rms_raw:.4f} mm, estimator {rms_est:.4f} mm")
     assert rms_est <= 0.1 and rms_raw <= 0.1
     assert rms_est < rms_raw
-    # Both ran with the defaults: the wire process sent the prepared replies, and warmed up for
-    # most packets (all but the fallbacks; a stalling machine makes more of them).
+    # Both ran with the defaults: most replies were prepared before their packet (all but the
+    # fallbacks; a stalling machine makes more of them), and every packet was answered.
     for run in (raw, est):
         link, replies = run["status"]["link"], run["status"]["replies"]
-        print(f"wire {link['wire']}: warmed up for {link['wire_warmed']} of {link['received']} packets")
-        assert link["wire"] == "process" and link["wire_dropped"] == 0
-        assert link["wire_warmed"] >= replies["prepared"] // 2 > 0
+        print(f"replies {replies}; reply watch {run['status']['reply_watch']}")
+        assert replies["prepared"] >= link["received"] // 2 > 0
+        assert link["replied"] == link["received"]
 
 
 def test_injected_outliers_never_reach_the_robot(rtctl_cell, rtctl_daemon) -> None:  # type: ignore[no-untyped-def]
@@ -85,7 +85,8 @@ def test_joint_correction_mode_follows_as_well_as_cartesian(rtctl_cell, rtctl_da
     print(f"joint mode: true path error RMS {rms:.4f} mm over {len(d)} cycles")
     assert len(d) > 1000 and rms <= 0.1
     assert out["robot"]["rsi_timeouts"] == 0
-    assert out["status"]["link"]["wire"] == "off"  # nothing is prepared in joint mode: no wire
+    replies = out["status"]["replies"]
+    assert replies["prepared"] == 0 and replies["joint"] > 1000  # joint mode: computed on arrival
 
 
 @pytest.mark.parametrize("then", ["resume", "stop"])

@@ -1,32 +1,42 @@
-"""The RSI UDP endpoint over loopback: who is obeyed, and one answer per robot packet.
-
-Every test that takes the ``link`` fixture runs twice: with the event loop reading the socket,
-and with the wire process (drivers/rsi_wire.py) reading it and forwarding what it does not answer
-(here, everything: nothing is offered to it), which must not change what the robot gets.
-"""
+"""The RSI UDP endpoint over loopback: who is obeyed, and one answer per robot packet."""
 
 from __future__ import annotations
 
 import asyncio
 import socket
-import sys
 
 import pytest
 
 from rtctl.drivers.rsi import RsiLink, builder_for
 from rtctl.drivers.rsi_protocol import RobotPacket
 
-WIRE = (sys.executable, "-m", "rtctl.drivers.rsi_wire")  # the wire process, without real-time settings
 GOOD = b'<Rob TYPE="KUKA"><RIst X="1" Y="2" Z="3" A="0" B="0" C="180"/><IPOC>{}</IPOC></Rob>'
 
 
-class Handler:
-    def __init__(self) -> None:
-        self.packets: list[RobotPacket] = []
+class OnArrival:
+    """Replies computed on arrival (nothing prepared): what the link is asked, recorded."""
 
-    def __call__(self, pkt: RobotPacket, _t: int) -> tuple[float, ...]:
+    def __init__(self, broken: bool = False) -> None:
+        self.packets: list[RobotPacket] = []
+        self.broken = broken
+
+    def take(self, ipoc: int, delay: int | None, t_rx_ns: int) -> bytes | None:
+        return None
+
+    def committed(self, pkt: RobotPacket, t_rx_ns: int) -> None:
+        raise AssertionError("nothing was taken")
+
+    def compute(self, pkt: RobotPacket, _t: int) -> tuple[float, ...]:
+        if self.broken:
+            raise ZeroDivisionError("bug")
         self.packets.append(pkt)
         return (0.01, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def hold(self) -> tuple[float, ...]:
+        return (0.0,) * 6
+
+    def after_reply(self) -> None:
+        pass
 
 
 def sender(host: str) -> socket.socket:
@@ -45,21 +55,17 @@ async def exchange(s: socket.socket, port: int, data: bytes, timeout_s: float = 
         return None
 
 
-@pytest.fixture(params=["loop", "wire"])
-async def link(request: pytest.FixtureRequest) -> RsiLink:
-    h = Handler()
+@pytest.fixture
+async def link() -> RsiLink:
     lk = RsiLink(
         "127.0.0.1",
         0,
         "127.0.0.1",
-        h,
-        lambda: (0.0,) * 6,
+        OnArrival(),
         builder_for("ImFree", "cartesian", "RKorr", "AK", False, None),
         max_datagram_bytes=512,
-        wire_command=WIRE if request.param == "wire" else None,
     )
     async with lk:
-        assert lk.wire_state == ("process" if request.param == "wire" else "off")
         yield lk  # type: ignore[misc]
 
 
@@ -74,7 +80,7 @@ async def test_packets_from_another_address_are_ignored_and_counted(link: RsiLin
     s = sender("127.0.0.2")  # all of 127/8 is loopback on Linux
     assert await exchange(s, link.bound_port, GOOD.replace(b"{}", b"1"), timeout_s=0.2) is None
     assert link.counters.foreign == 1
-    assert link.handler.packets == []  # type: ignore[attr-defined]
+    assert link.replies.packets == []  # type: ignore[attr-defined]
 
 
 @pytest.mark.parametrize(
@@ -90,20 +96,16 @@ async def test_malformed_robot_packets_are_answered_with_hold(link: RsiLink, dat
     reply = await exchange(s, link.bound_port, data)
     assert reply is not None and b"<IPOC>9</IPOC>" in reply
     assert b'X="0.00000"' in reply  # the hold correction, never the handler's motion
-    assert link.handler.packets == []  # type: ignore[attr-defined]
+    assert link.replies.packets == []  # type: ignore[attr-defined]
     assert link.counters.malformed == 1
 
 
 async def test_a_failing_cycle_still_answers_with_hold() -> None:
-    def broken(_p: RobotPacket, _t: int) -> tuple[float, ...]:
-        raise ZeroDivisionError("bug")
-
     lk = RsiLink(
         "127.0.0.1",
         0,
         "127.0.0.1",
-        broken,
-        lambda: (0.0,) * 6,
+        OnArrival(broken=True),
         builder_for("ImFree", "cartesian", "RKorr", "AK", False, None),
     )
     async with lk:
@@ -147,40 +149,3 @@ async def test_a_flood_without_ipoc_logs_one_line_a_second(
     now_s[0] += 1.0  # a second later the flood is reported again
     link._on_datagram(b"garbage", ("127.0.0.1", 50000))
     assert len(caplog.records) == 2
-
-
-async def test_the_rehearsal_runs_the_check_on_a_packet_the_check_accepted_and_changes_nothing(
-    link: RsiLink, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    import dataclasses
-
-    from rtctl.drivers import rsi
-    from rtctl.sim.krc4 import Krc4Config, Krc4Emulator
-    from rtctl.sim.world import World
-
-    checked: list[bytes] = []
-    real = rsi.fast_head
-
-    def spy(data: bytes) -> object:
-        checked.append(data)
-        return real(data)
-
-    monkeypatch.setattr(rsi, "fast_head", spy)
-    link.rehearse()
-    assert checked == []  # nothing received yet: nothing to rehearse on
-    robot = Krc4Emulator(Krc4Config(), World())
-    bad, good, later = robot._packet(2**63), robot._packet(4711), robot._packet(4715)  # IPOC out of range
-    link.max_datagram_bytes = 2048
-    s = sender("127.0.0.1")
-    await exchange(s, link.bound_port, bad, timeout_s=0.2)
-    assert link.counters.malformed == 1
-    checked.clear()
-    link.rehearse()
-    assert checked == []  # the refused one is not rehearsed on
-    for data in (good, later):
-        assert await exchange(s, link.bound_port, data) is not None
-    before = dataclasses.asdict(link.counters)
-    checked.clear()
-    link.rehearse()
-    assert checked == [good]  # the first the check accepted, kept (not one datagram a cycle)
-    assert dataclasses.asdict(link.counters) == before

@@ -43,8 +43,6 @@ def test_values_are_read(tmp_path: Path) -> None:
         ("[api]\nmode = 660\n", "api.mode"),  # decimal: 0o1224
         ("[rsi]\nprepare_lead_ms = 3.5\n", "rsi.prepare_lead_ms: must be in [0, rsi.cycle_ms - 1 = 3"),
         ("[rsi]\nprepare_lead_ms = -1\n", "rsi.prepare_lead_ms"),
-        ("[rsi]\nwire_spin_us = 2500\n", "rsi.wire_spin_us: must be in [0, rsi.cycle_ms / 2 = 2000"),
-        ("[rsi]\nwire_spin_us = -1\n", "rsi.wire_spin_us"),
     ],
 )
 def test_bad_config_names_the_key(tmp_path: Path, text: str, needle: str) -> None:

@@ -5,10 +5,6 @@ Two controllers see the same packets and tracker samples: one with the preparer,
 every reply on arrival (the reference).  The estimator is off so that both measure the same
 sample (with it, the prepared reply also sees the samples of the last millisecond, which is the
 point of preparing late).  The event loop's timer is the test's: it fires when the test says.
-
-``Rig(wire=True)`` runs the wire process's side in this process, on a real offer slot
-(drivers/rsi_wire.py): the offer is taken, or not, as the wire takes it, and the link's booking
-(taken, committed) can be held back to play a command that comes after the wire sent its reply.
 """
 
 from __future__ import annotations
@@ -20,7 +16,6 @@ import pytest
 
 from rtctl.drivers.rsi import builder_for
 from rtctl.drivers.rsi_protocol import RobotPacket
-from rtctl.drivers.rsi_wire import OfferSlot
 from rtctl.examples import thesis_cut_path
 from rtctl.runtime.config import Config
 from rtctl.runtime.control import Controller
@@ -74,49 +69,11 @@ class Side:
         self.commanded = START.copy()
 
 
-class Wire:
-    """The wire process and the link's side of it (drivers/rsi_wire.py, drivers/rsi.py), in this
-    process: a real offer slot, and the booking of a packet the wire answered, which the link
-    does when it reads the forward, or at once when an offer it sent is withdrawn."""
-
-    def __init__(self, prep: ReplyPreparer) -> None:
-        self.slot = OfferSlot.create()
-        self.prep = prep
-        self.unbooked: tuple[int, RobotPacket, int] | None = None  # sent, its forward not read yet
-        self.sent: list[int] = []  # IPOCs the wire answered
-
-    def offer(self, seq: int, ipoc: int, delay: int, deadline_ns: int, reply: bytes, due_ns: int = 0) -> bool:
-        self.slot.offer(seq, ipoc, delay, deadline_ns, reply, due_ns)
-        return True
-
-    def withdraw(self, seq: int) -> None:
-        if self.slot.withdraw():
-            assert self.unbooked is not None and self.unbooked[0] == seq
-            self.book()
-
-    def arrive(self, pkt: RobotPacket, t_rx_ns: int) -> bytes | None:
-        """The wire's part of one packet: the reply it sends from the slot, if it fits."""
-        got = self.slot.take(pkt.ipoc, pkt.delay or 0, t_rx_ns)
-        if got is None:
-            return None
-        self.unbooked = (got[0], pkt, t_rx_ns)
-        self.sent.append(pkt.ipoc)
-        return got[1]
-
-    def book(self) -> None:
-        """The link reads the forward of the packet the wire answered."""
-        assert self.unbooked is not None
-        (seq, pkt, t_rx), self.unbooked = self.unbooked, None
-        self.prep.taken(seq, pkt.ipoc, t_rx)
-        self.prep.committed(pkt, t_rx)
-
-
 class Rig:
     def __init__(
         self,
         mode: str = "relative",
         correction: str = "cartesian",
-        wire: bool = False,
         estimator: bool = False,
     ) -> None:
         cfg = Config()
@@ -137,11 +94,7 @@ class Rig:
         self.delay = 0
         self.kinds: list[str] = []
         self.mode = mode
-        self.wire: Wire | None = None
         self.dut.ctl.on_drop = self.prep.dropped  # as the daemon wires it
-        if wire:
-            self.wire = Wire(self.prep)
-            self.prep.offers = self.wire
 
     def packet(self, side: Side, ipoc: int) -> RobotPacket:
         here = tuple(float(v) for v in side.commanded)
@@ -160,7 +113,7 @@ class Rig:
     ) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """One cycle: samples of the tool, the preparation (if the timer is let fire), anything
         ``between`` (a callable on both controllers), then the packet, ``late_ns`` late, and
-        anything ``after`` it (with the wire: after it sent the reply, before the link booked it);
+        anything ``after`` it;
         ``late_reply``: the reply reaches the robot too late (not applied, counted in Delay)."""
         self.ipoc += ipoc_step
         for side in (self.ref, self.dut):
@@ -189,17 +142,7 @@ class Rig:
         return out_ref, out_dut
 
     def _link(self, pkt: RobotPacket, t_rx_ns: int, after: object = None) -> tuple[float, ...]:
-        """What drivers/rsi.py does with a parsed packet (and, with the wire, the wire first)."""
-        if self.wire is not None and (sent := self.wire.arrive(pkt, t_rx_ns)) is not None:
-            p = self.prep._prepared
-            assert p is not None and sent == self.builder.build(pkt.ipoc, p.out)
-            if callable(after):
-                after(self.dut.ctl)  # comes first to this loop; the withdrawal books the packet
-            if self.wire.unbooked is not None:
-                self.wire.book()
-            self.kinds.append("wire")
-            self.prep.after_reply()
-            return p.out
+        """What drivers/rsi.py does with a parsed packet."""
         if callable(after):
             after(self.dut.ctl)
         reply = self.prep.take(pkt.ipoc, pkt.delay, t_rx_ns)
@@ -278,13 +221,12 @@ def test_every_fallback_gives_the_packet_the_reply_it_would_have_got(mode: str) 
     assert [counts[k] for k in ("early", "stale", "ipoc", "delay", "changed")] == [1, 1, 1, 1, 2]
 
 
-@pytest.mark.parametrize("wire", [False, True])
-def test_a_packet_up_to_a_cycle_late_gets_its_prepared_reply(wire: bool) -> None:
+def test_a_packet_up_to_a_cycle_late_gets_its_prepared_reply() -> None:
     """The robot's instant is its IPOC, not our arrival time: a reply computed afresh for a late
     packet would be the same reply, only later (the reference computes it on arrival)."""
-    rig = Rig(wire=wire)
+    rig = Rig()
     rig.into_the_cut()
-    sent = "wire" if wire else "prepared"
+    sent = "prepared"
     for late_ns, kind in ((2_500_000, sent), (4_000_000, sent), (4_000_001, "stale")):
         r, d = rig.step(late_ns=late_ns)
         assert rig.kinds[-1] == kind and same(r, d), late_ns
@@ -293,32 +235,30 @@ def test_a_packet_up_to_a_cycle_late_gets_its_prepared_reply(wire: bool) -> None
         assert rig.kinds[-1] == sent and same(r, d)
 
 
-@pytest.mark.parametrize("wire", [False, True])
 @pytest.mark.parametrize(("blind", "late_ns"), [(3, 1_000_000), (3, 3_900_000), (4, 1_000_000)])
 def test_a_late_packet_at_the_staleness_limit_gets_the_reply_computed_on_its_arrival(
-    wire: bool, blind: int, late_ns: int
+    blind: int, late_ns: int
 ) -> None:
     """The tracker's staleness limit (20 ms) is judged on the robot's clock, which a late packet
     does not move on: a sample 20 ms old at the due time steers the packet still, however late
     within the cycle it comes, and one 24 ms old holds the robot, as the reference (computing on
     arrival) does.  Judged by the wall clock, the prepared reply would steer where the
     reference holds."""
-    rig = Rig(wire=wire)
+    rig = Rig()
     assert rig.dut.ctl.cfg.limits.tracker_stale_ms == 20.0
     rig.into_the_cut()
     rig.step()  # the last samples, 4 ms before this packet
     for _ in range(blind):  # no samples: 8, 12, 16 (and 20) ms old at these packets
         assert same(*rig.step(samples=False))
     r, d = rig.step(samples=False, late_ns=late_ns)  # 20 (24) ms old at its due time
-    assert rig.kinds[-1] == ("wire" if wire else "prepared") and same(r, d)
+    assert rig.kinds[-1] == "prepared" and same(r, d)
     held = State.HOLD if blind == 4 else State.RUNNING
     assert rig.dut.ctl.state is held and rig.ref.ctl.state is held
 
 
-@pytest.mark.parametrize("wire", [False, True])
 @pytest.mark.parametrize(("after_ms", "age_ms", "blind"), [(1, 19.0, 5), (3, 21.0, 6)])
 def test_with_the_estimator_on_the_prepared_reply_steers_at_19_ms_and_holds_at_21(
-    wire: bool, after_ms: int, age_ms: float, blind: int
+    after_ms: int, age_ms: float, blind: int
 ) -> None:
     """As shipped, the estimator is on: the prepared reply is predicted from the newest sample
     to the packet's due time.  The last sample comes ``after_ms`` after a packet; at the
@@ -326,7 +266,7 @@ def test_with_the_estimator_on_the_prepared_reply_steers_at_19_ms_and_holds_at_2
     The prepared reply still steers on a sample 19 ms old and holds the robot at 21 ms, where
     the reply computed on arrival does, and the same cycle.  (The two robots' poses are not
     compared to the bit here: each predicts to its own instant, and their paths part by µm.)"""
-    rig = Rig(wire=wire, estimator=True)
+    rig = Rig(estimator=True)
     assert Config().control.estimator and rig.dut.ctl.estimator is not None
     assert rig.dut.ctl.cfg.limits.tracker_stale_ms == 20.0
     rig.into_the_cut()
@@ -335,7 +275,7 @@ def test_with_the_estimator_on_the_prepared_reply_steers_at_19_ms_and_holds_at_2
     for side in (rig.ref, rig.dut):
         side.tracker.put(side.commanded)
     rig.t_ns[0] -= after_ms * 1_000_000
-    sent = "wire" if wire else "prepared"
+    sent = "prepared"
     for _ in range(blind - 1):
         r, d = rig.step(samples=False)
         assert rig.kinds[-1] == sent and rig.dut.ctl.state is rig.ref.ctl.state is State.RUNNING
@@ -349,7 +289,7 @@ def test_with_the_estimator_on_the_prepared_reply_steers_at_19_ms_and_holds_at_2
         assert rig.kinds[-1] == sent and d != still and r != ZERO6
         assert rig.dut.ctl.state is rig.ref.ctl.state is State.RUNNING
     else:
-        # "Stay still", prepared (and sent by the wire) as the reference computes it on arrival.
+        # "Stay still", prepared as the reference computes it on arrival.
         assert rig.kinds[-1] == sent and d == r == still == ZERO6
         assert rig.dut.ctl.state is rig.ref.ctl.state is State.HOLD
         assert "tracker sample is stale (21.0 ms old)" in rig.dut.ctl.alarms[-1].message
@@ -420,75 +360,13 @@ def test_the_phase_follows_the_robot_and_ignores_jitter() -> None:
     assert set(rig.kinds[1:]) == {"prepared"}  # jitter inside the lead costs no preparation
 
 
-def test_each_prepared_reply_is_followed_by_one_rehearsal_and_none_where_nothing_is_prepared() -> None:
-    rig = Rig()
-    rehearsals: list[int] = []
-    rig.prep.rehearse = lambda: rehearsals.append(rig.ipoc)
-    rig.into_the_cut()
-    rehearsals.clear()
-    for _ in range(50):
-        rig.step()
-    assert rig.kinds[-50:] == ["prepared"] * 50
-    # one for each packet, run by its preparation before it arrived (the rig names the cycle first)
-    assert rehearsals == [rig.ipoc - 4 * k for k in range(49, -1, -1)]
-
-    joint = Rig(correction="joint")
-    joint.prep.rehearse = lambda: rehearsals.append(-1)
-    for _ in range(5):
-        joint.step()
-    assert -1 not in rehearsals  # joint replies are computed on arrival: nothing to rehearse for
-
-
-def test_with_the_wire_each_reply_it_sends_is_the_reply_computed_on_arrival() -> None:
-    rig = Rig(wire=True)
-    rig.into_the_cut()
-    outs = [rig.step() for _ in range(200)]
-    assert all(same(r, d) for r, d in outs)
-    assert any(np.any(np.array(d) != 0) for _, d in outs)
-    assert rig.kinds[0] == "first" and set(rig.kinds[-200:]) == {"wire"}
-    assert rig.wire is not None and rig.wire.sent[-200:] == [rig.ipoc - 4 * k for k in range(199, -1, -1)]
-    assert rig.dut.rows[-1][-1] == "prepared" and rig.dut.rows[-1][:-1] == rig.ref.rows[-1][:-1]
-    assert np.array_equal(rig.ref.ctl.total, rig.dut.ctl.total)
-
-
-@pytest.mark.parametrize("mode", ["relative", "absolute"])
-def test_with_the_wire_what_it_cannot_send_gets_the_reply_it_would_have_got(mode: str) -> None:
-    """The wire sends only an offer that fits; the rest is the link's, as without the wire."""
-    rig = Rig(mode, wire=True)
-    rig.into_the_cut()
-    assert rig.wire is not None
-
-    def check(kind: str, **step: object) -> None:
-        n, sent = len(rig.kinds), len(rig.wire.sent)  # type: ignore[union-attr]
-        r, d = rig.step(**step)  # type: ignore[arg-type]
-        assert rig.kinds[n] == kind and same(r, d), (kind, r, d)
-        assert len(rig.wire.sent) == sent  # type: ignore[union-attr]
-        r, d = rig.step()
-        assert rig.kinds[n + 1] == "wire" and same(r, d), (kind, "after")
-
-    check("early", prepare=False)
-    check("stale", late_ns=4_500_000)  # the wire's own deadline: a whole cycle past due
-    check("ipoc", ipoc_step=8)
-
-    def robot_counts_a_late_reply(_ctl: Controller) -> None:
-        rig.delay = 1
-
-    check("delay", between=robot_counts_a_late_reply)
-    check("changed", between=lambda ctl: ctl.command("hold"))  # withdrawn before the packet
-    assert rig.dut.ctl.state is State.HOLD
-    check("changed", between=lambda ctl: ctl.command("resume"))
-    assert rig.dut.ctl.state is State.RUNNING
-
-
-@pytest.mark.parametrize("wire", [False, True])
-def test_after_a_command_the_next_reply_is_prepared_again(wire: bool) -> None:
+def test_after_a_command_the_next_reply_is_prepared_again() -> None:
     """A command withdraws the reply prepared before it; once the command is done, the event
     loop prepares the next packet's reply again (ReplyPreparer.dropped).  So that packet is not
-    computed on its arrival, and its reply is the one computed on arrival after the command (with
-    the wire: the withdrawn offer is not the one it sends)."""
-    rig = Rig(wire=wire)
+    computed on its arrival, and its reply is the one computed on arrival after the command."""
+    rig = Rig()
     rig.into_the_cut()
-    sent = "wire" if wire else "prepared"
+    sent = "prepared"
 
     def command(name: str) -> object:
         def run(ctl: Controller) -> None:
@@ -509,53 +387,10 @@ def test_after_a_command_the_next_reply_is_prepared_again(wire: bool) -> None:
     assert np.array_equal(rig.ref.ctl.total, rig.dut.ctl.total)
 
 
-def test_a_packet_before_the_preparation_again_is_computed_on_arrival_and_prepared_once() -> None:
-    rig = Rig(wire=True)
+def test_a_packet_before_the_preparation_again_is_computed_on_arrival_and_the_next_prepared() -> None:
+    rig = Rig()
     rig.into_the_cut()
     r, d = rig.step(between=lambda ctl: ctl.command("hold"))  # the loop had no time to prepare
     assert rig.kinds[-1] == "changed" and same(r, d)
-    assert [h for h in rig.timer.handles if not h.cancelled]  # the preparation again, still due
-    seq = rig.prep._seq
-    r, d = rig.step()  # it finds its packet answered; the next is prepared once, as always
-    assert rig.kinds[-1] == "wire" and same(r, d)
-    assert rig.prep._seq == seq + 1  # one offer for it
-
-
-def test_a_command_after_the_wire_sent_its_reply_comes_after_that_packet() -> None:
-    """The wire sent the reply; the hold reaches the loop before the forward does.  The hold
-    withdraws the offer, finds it sent, and books the packet first: the controller ends where the
-    reference does, which took the packet, then the hold."""
-    rig = Rig(wire=True)
-    rig.into_the_cut()
-    for _ in range(20):
-        rig.step()
-    r, d = rig.step(after=lambda ctl: ctl.command("hold"))
-    assert rig.kinds[-1] == "wire" and same(r, d) and np.any(np.array(d) != 0)  # it moved the robot
-    assert rig.dut.ctl.state is State.HOLD and rig.ref.ctl.state is State.HOLD
-    assert rig.dut.rows[-1][:-1] == rig.ref.rows[-1][:-1]  # its row, booked before the hold
-    assert np.array_equal(rig.ref.ctl.total, rig.dut.ctl.total)
-    outs = [rig.step() for _ in range(20)]  # held: "stay still", from the wire again
-    assert all(same(r, d) and d == ZERO6 for r, d in outs) and rig.kinds[-1] == "wire"
-    rig.step(between=lambda ctl: ctl.command("resume"))
-    outs = [rig.step() for _ in range(50)]
-    assert all(same(r, d) for r, d in outs) and np.array_equal(rig.ref.ctl.sp, rig.dut.ctl.sp)
-
-
-def test_a_withdrawn_offer_is_never_sent() -> None:
-    slot = OfferSlot.create()
-    try:
-        slot.offer(1, 4004, 0, 10**18, b"<Sen>one</Sen>")
-        assert slot.withdraw() is False  # withdrawn before the packet: it will not be sent
-        assert slot.take(4004, 0, 0) is None
-        slot.offer(2, 4008, 0, 1_000, b"<Sen>two</Sen>")
-        assert slot.take(4012, 0, 0) is None  # another packet
-        assert slot.take(4008, 1, 0) is None  # the robot counted a late reply since
-        assert slot.take(4008, 0, 1_001) is None  # past the deadline
-        assert slot.take(4008, 0, 1_000) == (2, b"<Sen>two</Sen>")
-        assert slot.take(4008, 0, 1_000) is None  # once
-        assert slot.withdraw() is True  # too late: the wire has it
-        assert slot.reclaim() is False  # and does not give it back: it sent it
-        with pytest.raises(ValueError, match="does not fit"):
-            slot.offer(3, 4012, 0, 0, b"x" * 5000)
-    finally:
-        slot.close()
+    r, d = rig.step()  # the preparation again finds its packet answered; this one is prepared
+    assert rig.kinds[-1] == "prepared" and same(r, d)

@@ -15,6 +15,7 @@ from rtctl.drivers.tracker import Tracker, TrackerSample, TrackerStatus
 from rtctl.runtime.config import Config
 from rtctl.runtime.control import Controller
 from rtctl.runtime.daemon import Daemon
+from rtctl.runtime.prepared import ReplyPreparer
 from rtctl.runtime.telemetry import MqttConfig, Telemetry
 from rtctl.tui import view
 from rtctl.tui.fake import EXAMPLE_STATUS, EXAMPLE_STATUS_SPINDLE_MQTT
@@ -58,14 +59,9 @@ def daemon_with_a_cycle(cfg: Config) -> Daemon:
     daemon = Daemon(cfg)
     ctl = Controller(cfg, tracker)
     daemon.controller = ctl
-    daemon.link = RsiLink(
-        "127.0.0.1",
-        0,
-        "127.0.0.1",
-        ctl.cycle,
-        ctl.hold_correction,
-        builder_for("ImFree", "cartesian", "RKorr", "AK", False, None),
-    )
+    builder = builder_for("ImFree", "cartesian", "RKorr", "AK", False, None)
+    daemon.preparer = ReplyPreparer(ctl, builder, 0.0)
+    daemon.link = RsiLink("127.0.0.1", 0, "127.0.0.1", daemon.preparer, builder)
     ctl.cycle(RobotPacket(4, (0.0,) * 6), 1)  # type: ignore[arg-type]
     ctl.raise_alarm("hold", "an alarm, so that the alarm list has its item shape")
     return daemon

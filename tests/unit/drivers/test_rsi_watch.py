@@ -1,0 +1,147 @@
+"""The reply path's liveness check: a stalled event loop is seen, said, and covered.
+
+The rule is checked on an injected clock; the thread over loopback with a robot peer in this
+process's own thread (the event loop is what is blocked, so the peer cannot live on it), counting
+replies, not timing them.  tests/hil/test_reply_watch.py has the robot emulator's view.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import sys
+import threading
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from rtctl.drivers.rsi import RsiLink, builder_for
+from rtctl.drivers.rsi_watch import StallRule
+from tests.unit.drivers.test_rsi_link import GOOD, OnArrival
+
+CYCLE_NS = 4_000_000
+
+
+def test_a_datagram_waiting_a_whole_cycle_with_no_read_is_a_stall_and_a_read_ends_it() -> None:
+    r = StallRule(CYCLE_NS)
+    ms = 1_000_000
+    # The loop reads every packet within microseconds: a tick may see one waiting, never twice.
+    for k in range(100):
+        hb = k * 4 * ms
+        assert not r.stalled(hb + 1 * ms // 1000, waiting=(k % 7 == 0), heartbeat_ns=hb)
+        assert not r.stalled(hb + 2 * ms, waiting=False, heartbeat_ns=hb + 1000)
+    # The loop stops after its read at 400 ms: the next packet (404 ms) waits.
+    hb = 400 * ms
+    assert not r.stalled(402 * ms, waiting=False, heartbeat_ns=hb)
+    assert not r.stalled(404 * ms + 10, waiting=True, heartbeat_ns=hb)  # seen waiting
+    assert not r.stalled(406 * ms, waiting=True, heartbeat_ns=hb)  # half a cycle: not yet
+    assert r.stalled(408 * ms + 10, waiting=True, heartbeat_ns=hb)  # a whole cycle: stalled
+    # A loop slow by less than a cycle is no stall: it read one before the cycle was out.
+    r2 = StallRule(CYCLE_NS)
+    assert not r2.stalled(0, waiting=True, heartbeat_ns=0)
+    assert not r2.stalled(3 * ms, waiting=True, heartbeat_ns=2 * ms)
+    assert not r2.stalled(6 * ms, waiting=True, heartbeat_ns=2 * ms)  # waiting since 3 ms only
+    assert r2.stalled(7 * ms, waiting=True, heartbeat_ns=2 * ms)
+
+
+class Robot(threading.Thread):
+    """Sends one packet every cycle for ``n`` cycles and keeps every reply it gets."""
+
+    def __init__(self, port: int, n: int) -> None:
+        super().__init__(daemon=True)
+        self.port, self.n = port, n
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.001)
+        self.replies: dict[int, bytes] = {}
+
+    def run(self) -> None:
+        t0 = time.monotonic()
+        for k in range(self.n):
+            ipoc = 1000 + 4 * k
+            self.sock.sendto(GOOD.replace(b"{}", str(ipoc).encode()), ("127.0.0.1", self.port))
+            while time.monotonic() < t0 + (k + 1) * 0.004:
+                self._read()
+        end = time.monotonic() + 1.0
+        while len(self.replies) < self.n and time.monotonic() < end:
+            self._read()
+
+    def _read(self) -> None:
+        try:
+            data = self.sock.recv(4096)
+        except TimeoutError:
+            return
+        ipoc = int(data.split(b"<IPOC>")[1].split(b"</IPOC>")[0])
+        assert ipoc not in self.replies, f"IPOC {ipoc} answered twice"
+        self.replies[ipoc] = data
+
+
+@pytest.fixture
+def daemon_switch_interval() -> Iterator[None]:
+    """The daemon's GIL switch interval (rtctl/runtime/daemon.py): threads hand the GIL back in
+    0.5 ms.  With Python's 5 ms a thread may keep the loop waiting a whole cycle."""
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(0.0005)
+    yield
+    sys.setswitchinterval(before)
+
+
+@pytest.mark.usefixtures("daemon_switch_interval")
+async def test_a_blocked_event_loop_is_an_alarm_and_every_packet_still_gets_one_answer() -> None:
+    stalls: list[str] = []
+    link = RsiLink(
+        "127.0.0.1",
+        0,
+        "127.0.0.1",
+        OnArrival(),
+        builder_for("ImFree", "cartesian", "RKorr", "AK", False, None),
+        cycle_ms=4,
+        on_stall=stalls.append,
+    )
+    async with link:
+        robot = Robot(link.bound_port, n=150)  # 0.6 s
+        robot.start()
+        await asyncio.sleep(0.15)  # answered by the loop
+        time.sleep(0.3)  # the loop blocks (a stuck call): about 75 packets come meanwhile
+        await asyncio.sleep(0)  # the loop runs again: the watch's callback is queued
+        for _ in range(400):
+            if stalls:
+                break
+            await asyncio.sleep(0.005)
+        await asyncio.to_thread(robot.join, 5.0)
+        assert link.watch is not None and link.healthy  # it runs on, and could answer again
+        counters = link.watch.counters
+    # One stall said, for the block (a loaded host may add a short one of its own: a real stall).
+    assert stalls and "stalled for" in stalls[0]
+    assert counters.stalls == len(stalls)
+    assert counters.longest_stall_ms >= 250.0  # the 300 ms block, seen within a cycle or two
+    # Every packet had exactly one answer (Robot asserts no IPOC twice), none was lost.
+    assert len(robot.replies) == 150
+    held = sorted(i for i, r in robot.replies.items() if b'X="0.00000"' in r)
+    moved = [i for i, r in robot.replies.items() if b'X="0.01000"' in r]
+    assert len(held) == counters.answered and len(held) + len(moved) == 150
+    # The watch answered the stretch the loop was blocked: one run of consecutive IPOCs.
+    runs = [k for k in range(1, len(held)) if held[k] != held[k - 1] + 4]
+    longest = max(b - a for a, b in zip([0, *runs], [*runs, len(held)], strict=True))
+    assert longest >= 60, held  # 75 packets in 0.3 s, less the one or two before the takeover
+
+
+async def test_a_watch_that_cannot_answer_makes_the_link_unhealthy() -> None:
+    link = RsiLink(
+        "127.0.0.1",
+        0,
+        "127.0.0.1",
+        OnArrival(),
+        builder_for("ImFree", "cartesian", "RKorr", "AK", False, None),
+    )
+    async with link:
+        assert link.healthy
+        assert link.watch is not None
+        link.watch._sock.close()  # what a failing socket does to the thread: it cannot read
+        for _ in range(200):
+            if not link.healthy:
+                break
+            await asyncio.sleep(0.005)
+        assert not link.healthy
+        assert link.watch.failed is not None and "cannot answer" in link.watch.failed
