@@ -157,7 +157,8 @@ def cycle_table(status: Mapping[str, Any]) -> Table:
         g.add_row("RSI restarts", Text(fmt(restarts, ".0f"), style="bold yellow"))
     watch = mapping(status.get("reply_watch"))
     if num(watch.get("stalls")):  # the event loop stalled and the watch answered: worth a line
-        stalls = f"{fmt(watch.get('stalls'), '.0f')}, longest {fmt(watch.get('longest_stall_ms'), '.0f', 'ms')}"
+        longest = fmt(watch.get("longest_stall_ms"), ".0f", "ms")
+        stalls = f"{fmt(watch.get('stalls'), '.0f')}, longest {longest}"
         g.add_row("loop stalls", Text(stalls, style="bold red"))
     g.add_row("cycles", fmt(status.get("cycles"), ".0f"))
     g.add_row("rx / tx", f"{fmt(link.get('received'), '.0f')} / {fmt(link.get('replied'), '.0f')}")
