@@ -6,9 +6,10 @@
         t.latest()                              # as for every tracker
         t.publish_state({"GVL_Rtctl.nState": 2})  # optional, non-blocking, newest value wins
 
-pyads is blocking, so all of its calls run in one worker thread (a one-thread executor whose job
-is a task in this tracker's TaskGroup); the thread polls the sample structure and hands new
-samples to the event loop with ``call_soon_threadsafe``. Nothing here blocks the loop.
+pyads is blocking, so each session (connect, then poll the sample structure until a read fails)
+runs in a worker thread through ``asyncio.to_thread``; it hands new samples to the event loop with
+``call_soon_threadsafe``. Nothing here blocks the loop; the reconnects are the link's
+(drivers/link.py).
 """
 
 from __future__ import annotations
@@ -21,15 +22,14 @@ import struct
 import threading
 import time
 from collections.abc import Callable, Mapping
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
 import pyads
 
-from rtctl.drivers.link import Backoff, check_backoff
+from rtctl.drivers.link import Backoff, LogThrottle, check_backoff
 from rtctl.drivers.tracker import Tracker
-from rtctl.drivers.tracker_checks import LogLimiter, sample_or_reason
+from rtctl.drivers.tracker_checks import sample_or_reason
 from rtctl.errors import AdsError, ConfigError
 
 log = logging.getLogger(__name__)
@@ -95,23 +95,19 @@ def _plc_type(name: str, value: object) -> type[Any]:
 class AdsTracker(Tracker):
     """Reads ``ST_TrackerSample`` cyclically over ADS; optionally writes controller state back."""
 
+    start_error = AdsError
+
     def __init__(self, config: AdsTrackerConfig | None = None) -> None:
-        super().__init__()
-        self.config = config or AdsTrackerConfig()
+        cfg = self.config = config or AdsTrackerConfig()
+        super().__init__(cfg.where, Backoff(cfg.reconnect_min_s, cfg.reconnect_max_s))
+        self.start_timeout_s = cfg.connect_timeout_s
         self.state_counters = StateCounters()
-        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ads-tracker")
-        self._stop = threading.Event()
         self._state_lock = threading.Lock()
         self._pending_state: dict[str, bool | int | float] = {}
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._stack = contextlib.AsyncExitStack()
-        self._limiter = LogLimiter(log)
-        # Worker-thread state: touched only by the pyads thread.
-        self._conn: pyads.Connection | None = None
-        self._sample_handle = 0
-        self._state_handles: dict[str, int] = {}
-
-    # -- loop side ------------------------------------------------------------------------------
+        self._idle = threading.Event()  # no session thread running
+        self._idle.set()
+        self._throttle = LogThrottle(log)
 
     def publish_state(self, values: Mapping[str, bool | int | float]) -> None:
         """Queue controller state for the PLC; never blocks; the newest value per variable wins."""
@@ -120,34 +116,20 @@ class AdsTracker(Tracker):
         with self._state_lock:
             self._pending_state.update(values)
 
-    async def _open(self) -> None:
-        loop = self._loop = asyncio.get_running_loop()
-        cfg = self.config
+    async def _session(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        stop = threading.Event()
+        self._idle.clear()
         try:
-            await asyncio.wait_for(loop.run_in_executor(self._executor, self._connect), cfg.connect_timeout_s)
-        except TimeoutError as exc:
-            self._stop.set()  # the worker closes the connection if it still completes
-            self._executor.shutdown(wait=False)
-            raise AdsError(f"{cfg.where}: no answer within {cfg.connect_timeout_s} s") from exc
-        except _ADS_ERRORS as exc:
-            self._executor.shutdown(wait=False)
-            raise AdsError(f"{cfg.where}: cannot read {cfg.sample_var}: {exc}") from exc
-        self.connected = True
-        log.info("%s connected, reading %s", cfg.where, cfg.sample_var)
-        tg = await self._stack.enter_async_context(asyncio.TaskGroup())
-        tg.create_task(self._run(), name=f"ads-tracker:{cfg.host}:{cfg.tcp_port}")
-
-    async def _run(self) -> None:
-        assert self._loop is not None
-        await self._loop.run_in_executor(self._executor, self._poll_loop)
+            await asyncio.to_thread(self._run, stop)
+        finally:
+            stop.set()  # the thread sees it within one poll period or one ADS request
 
     async def _close(self) -> None:
-        self._stop.set()  # the worker sees it within one poll period or one ADS timeout
-        try:
-            await self._stack.aclose()
-        finally:
-            self._executor.shutdown(wait=False)
-            self.connected = False
+        await super()._close()
+        # Leave with the connection closed: wait (bounded) for the session thread to see its stop.
+        cfg = self.config
+        await asyncio.to_thread(self._idle.wait, cfg.timeout_s + cfg.poll_period_s + 0.5)
 
     def _call(self, fn: Callable[..., None], *args: Any) -> None:
         """Run ``fn(*args)`` on the loop thread; drop it if the loop is already gone."""
@@ -155,22 +137,31 @@ class AdsTracker(Tracker):
         with contextlib.suppress(RuntimeError):
             self._loop.call_soon_threadsafe(fn, *args)
 
-    def _on_lost(self, reason: str) -> None:
-        self.connected = False
-        self._limiter.warning("%s: link lost (%s), reconnecting", self.config.where, reason)
-
-    def _on_reconnected(self) -> None:
-        self.connected = True
-        self.counters.reconnects += 1
-        log.info("%s reconnected", self.config.where)
-
     def _on_malformed(self, reason: str) -> None:
         self.counters.malformed += 1
-        self._limiter.warning("%s: malformed sample skipped (%s)", self.config.where, reason)
+        self._throttle.warning("%s: malformed sample skipped (%s)", self.what, reason)
 
     # -- worker thread --------------------------------------------------------------------------
 
-    def _connect(self) -> None:
+    def _run(self, stop: threading.Event) -> None:
+        """One session: connect, then poll until a read fails (AdsError) or ``stop`` is set."""
+        cfg = self.config
+        try:
+            try:
+                conn, handle = self._connect()
+            except _ADS_ERRORS as exc:
+                raise AdsError(f"cannot read {cfg.sample_var}: {exc}") from exc
+            try:
+                if not stop.is_set():
+                    self._call(self._up, f"reading {cfg.sample_var}")
+                    self._poll(conn, handle, stop)
+            finally:
+                with contextlib.suppress(*_ADS_ERRORS):
+                    conn.close()
+        finally:
+            self._idle.set()
+
+    def _connect(self) -> tuple[pyads.Connection, int]:
         cfg = self.config
         if cfg.local_ams_net_id is not None:
             pyads.set_local_address(cfg.local_ams_net_id)
@@ -179,87 +170,60 @@ class AdsTracker(Tracker):
         conn.open()
         try:
             conn.set_timeout(max(1, round(cfg.timeout_s * 1000)))
-            self._sample_handle = conn.get_handle(cfg.sample_var)
-            self._read(conn)  # proves the symbol has the documented size
+            handle = conn.get_handle(cfg.sample_var)
+            _read(conn, handle)  # proves the symbol has the documented size
         except BaseException:
             conn.close()
             raise
-        if self._stop.is_set():  # _open gave up waiting for us
-            conn.close()
-            return
-        self._conn = conn
-        self._state_handles = {}
+        return conn, handle
 
-    def _read(self, conn: pyads.Connection) -> bytes:
-        raw = conn.read(
-            pyads.constants.ADSIGRP_SYM_VALBYHND, self._sample_handle, _SAMPLE_CTYPE, return_ctypes=True
-        )
-        return bytes(raw)
-
-    def _drop(self) -> None:
-        if self._conn is not None:
-            with contextlib.suppress(*_ADS_ERRORS):
-                self._conn.close()
-        self._conn = None
-
-    def _poll_loop(self) -> None:
+    def _poll(self, conn: pyads.Connection, handle: int, stop: threading.Event) -> None:
         cfg = self.config
-        backoff = Backoff(cfg.reconnect_min_s, cfg.reconnect_max_s)
+        state_handles: dict[str, int] = {}
         last_seq: int | None = None
         next_s = time.monotonic()
-        try:
-            while not self._stop.is_set():
-                if self._conn is None:
-                    try:
-                        self._connect()
-                    except _ADS_ERRORS as exc:
-                        self._limiter.warning("%s: reconnect failed: %s", cfg.where, exc)
-                        self._stop.wait(backoff.next_s())
-                        continue
-                    backoff.reset()
-                    self._call(self._on_reconnected)
-                try:
-                    raw = self._read(self._conn)
-                except _ADS_ERRORS as exc:
-                    self._drop()
-                    self._call(self._on_lost, str(exc))
-                    continue
-                t_rx = time.monotonic()
-                seq, t_us, x, y, z, qw, qx, qy, qz, status, _ = SAMPLE_LAYOUT.unpack(raw)
-                if seq != last_seq:  # the PLC holds a sample until the next one: publish each once
-                    last_seq = seq
-                    result = sample_or_reason(seq, t_us * 1e-6, x, y, z, qw, qx, qy, qz, status, t_rx)
-                    if isinstance(result, str):
-                        self._call(self._on_malformed, result)
-                    else:
-                        self._call(self._publish, result)
-                self._write_state()
-                # Absolute schedule; after a stall (reconnect, slow read) restart it instead of bursting.
-                next_s += cfg.poll_period_s
-                delay_s = next_s - time.monotonic()
-                if delay_s < -10 * cfg.poll_period_s:
-                    next_s = time.monotonic()
-                elif delay_s > 0:
-                    self._stop.wait(delay_s)
-        finally:
-            self._drop()
+        while not stop.is_set():
+            try:
+                raw = _read(conn, handle)
+            except _ADS_ERRORS as exc:
+                raise AdsError(f"read failed: {exc}") from exc
+            t_rx = time.monotonic()
+            seq, t_us, x, y, z, qw, qx, qy, qz, status, _ = SAMPLE_LAYOUT.unpack(raw)
+            if seq != last_seq:  # the PLC holds a sample until the next one: publish each once
+                last_seq = seq
+                result = sample_or_reason(seq, t_us * 1e-6, x, y, z, qw, qx, qy, qz, status, t_rx)
+                if isinstance(result, str):
+                    self._call(self._on_malformed, result)
+                else:
+                    self._call(self._publish, result)
+            self._write_state(conn, state_handles)
+            # Absolute schedule; after a stall (a slow read) restart it instead of bursting.
+            next_s += cfg.poll_period_s
+            delay_s = next_s - time.monotonic()
+            if delay_s < -10 * cfg.poll_period_s:
+                next_s = time.monotonic()
+            elif delay_s > 0:
+                stop.wait(delay_s)
 
-    def _write_state(self) -> None:
+    def _write_state(self, conn: pyads.Connection, handles: dict[str, int]) -> None:
         with self._state_lock:
             if not self._pending_state:
                 return
             pending, self._pending_state = self._pending_state, {}
-        conn = self._conn
-        assert conn is not None
         for name, value in pending.items():
             try:
-                handle = self._state_handles.get(name)
+                handle = handles.get(name)
                 if handle is None:
-                    handle = self._state_handles[name] = conn.get_handle(name)
+                    handle = handles[name] = conn.get_handle(name)
                 conn.write_by_name("", value, _plc_type(name, value), handle=handle)
                 self.state_counters.writes += 1
             except _ADS_ERRORS as exc:
                 # A missing symbol is a cell-configuration problem, not a dead link: the next
                 # sample read decides about the link.
                 self.state_counters.errors += 1
-                self._limiter.warning("%s: writing %s failed: %s", self.config.where, name, exc)
+                self._throttle.warning("%s: writing %s failed: %s", self.what, name, exc)
+
+
+def _read(conn: pyads.Connection, handle: int) -> bytes:
+    raw = conn.read(pyads.constants.ADSIGRP_SYM_VALBYHND, handle, _SAMPLE_CTYPE, return_ctypes=True)
+    return bytes(raw)

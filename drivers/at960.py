@@ -9,23 +9,21 @@
 Written against the protocol document, not the simulator. Parsing runs in ``data_received`` on the
 event loop (1000 lines/s), so it is a split and ten number conversions per line; no regex, no
 per-line logging. When the server goes away (or goes silent for ``silence_timeout_s``) the link is
-marked disconnected, so the control loop sees the newest sample's age grow, and a named task
-reconnects with exponential backoff.
+marked disconnected at once, so the control loop sees the newest sample's age grow, and the link's
+supervisor (drivers/link.py) reconnects with backoff.
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import time
 from dataclasses import dataclass
 
-from rtctl.drivers.link import Backoff, check_backoff
+from rtctl.drivers.link import Backoff, LogThrottle, check_backoff
 from rtctl.drivers.tracker import Tracker, TrackerSample
-from rtctl.drivers.tracker_checks import LogLimiter, sample_or_reason
+from rtctl.drivers.tracker_checks import sample_or_reason
 from rtctl.errors import ConfigError, ProtocolError, TrackerError
-from rtctl.tasks import cancel_and_wait
 
 log = logging.getLogger(__name__)
 
@@ -164,85 +162,40 @@ class _Stream(asyncio.Protocol):
 class AT960Tracker(Tracker):
     """AT960 (or anything speaking docs/tracker-protocol.md) as a tracker backend."""
 
+    link_errors = (TrackerError, ProtocolError, OSError, TimeoutError)
+
     def __init__(self, config: AT960Config | None = None) -> None:
-        super().__init__()
-        self.config = config or AT960Config()
+        cfg = self.config = config or AT960Config()
+        super().__init__(f"AT960 at {cfg.host}:{cfg.port}", Backoff(cfg.reconnect_min_s, cfg.reconnect_max_s))
         self.rate_hz: int | None = None  # from the hello line
         self.device_name: str | None = None
-        self._stream: _Stream | None = None
-        self._stack = contextlib.AsyncExitStack()
-        self._task: asyncio.Task[None] | None = None
-        self._limiter = LogLimiter(log)
-
-    @property
-    def where(self) -> str:
-        return f"{self.config.host}:{self.config.port}"
+        self._throttle = LogThrottle(log)
 
     def _malformed(self, reason: str, line: bytes = b"") -> None:
         self.counters.malformed += 1
-        self._limiter.warning("AT960 %s: malformed line skipped (%s): %r", self.where, reason, line[:80])
+        self._throttle.warning("%s: malformed line skipped (%s): %r", self.what, reason, line[:80])
 
-    async def _connect(self) -> None:
-        loop = asyncio.get_running_loop()
+    async def _session(self) -> None:
+        cfg = self.config
         stream = _Stream(self)
         try:
-            async with asyncio.timeout(self.config.connect_timeout_s):
-                await loop.create_connection(lambda: stream, self.config.host, self.config.port)
-                self.rate_hz, self.device_name = await stream.hello
-        except BaseException:
-            stream.abort()
-            if stream.hello.done() and not stream.hello.cancelled():
-                stream.hello.exception()  # retrieved: the caller reports the error it got
-            raise
-        self._stream = stream
-        self.connected = True
-
-    async def _open(self) -> None:
-        try:
-            await self._connect()
-        except TimeoutError as exc:
-            raise TrackerError(
-                f"AT960 at {self.where}: no connection and hello within {self.config.connect_timeout_s} s"
-            ) from exc
-        except (OSError, ProtocolError) as exc:
-            raise TrackerError(f"AT960 at {self.where}: cannot connect: {exc}") from exc
-        log.info("AT960 %s connected (%s, %s Hz)", self.where, self.device_name, self.rate_hz)
-        tg = await self._stack.enter_async_context(asyncio.TaskGroup())
-        self._task = tg.create_task(self._supervise(), name=f"at960-link:{self.where}")
-
-    async def _close(self) -> None:
-        await cancel_and_wait(self._task)
-        try:
-            await self._stack.aclose()
-        finally:
-            if self._stream is not None:
-                self._stream.abort()
-            self.connected = False
-
-    async def _supervise(self) -> None:
-        """Watch the connection; when it dies, reconnect with exponential backoff."""
-        cfg = self.config
-        poll_s = min(0.1, cfg.silence_timeout_s / 4)
-        while True:
-            stream = self._stream
-            assert stream is not None
+            try:
+                async with asyncio.timeout(cfg.connect_timeout_s):
+                    await asyncio.get_running_loop().create_connection(lambda: stream, cfg.host, cfg.port)
+                    self.rate_hz, self.device_name = await stream.hello
+            except TimeoutError:
+                raise TrackerError(f"no connection and hello within {cfg.connect_timeout_s} s") from None
+            except OSError as exc:
+                raise TrackerError(f"cannot connect: {exc}") from exc
+            self._up(f"{self.device_name}, {self.rate_hz} Hz")
+            # The transport's callback marks the loss at once; this only notices it, or silence.
+            poll_s = min(0.1, cfg.silence_timeout_s / 4)
             while not stream.lost.done():
                 await asyncio.wait({stream.lost}, timeout=poll_s)
                 if time.monotonic() - stream.last_rx_mono_s > cfg.silence_timeout_s:
-                    self._limiter.warning(
-                        "AT960 %s: silent for %.3f s, reconnecting", self.where, cfg.silence_timeout_s
-                    )
-                    stream.abort()
-                    break
-            self.connected = False
-            log.warning("AT960 %s: connection lost, reconnecting", self.where)
-            backoff = Backoff(cfg.reconnect_min_s, cfg.reconnect_max_s)
-            while True:
-                await asyncio.sleep(backoff.next_s())
-                try:
-                    await self._connect()
-                    break
-                except (OSError, TimeoutError, ProtocolError) as exc:
-                    self._limiter.warning("AT960 %s: reconnect failed: %s", self.where, exc)
-            self.counters.reconnects += 1
-            log.info("AT960 %s reconnected", self.where)
+                    raise TrackerError(f"silent for {cfg.silence_timeout_s} s")
+            raise TrackerError("connection lost")
+        finally:
+            stream.abort()
+            if stream.hello.done() and not stream.hello.cancelled():
+                stream.hello.exception()  # retrieved: the error raised above says it

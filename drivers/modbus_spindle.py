@@ -3,17 +3,14 @@
 The register map is ours (docs/spindle-modbus.md) and every address and bit is a config field, so a
 real VFD's map is configured, not coded.  One named task polls the drive every ``poll_period_s`` and
 publishes a :class:`SpindleState`; commands share the same client (pymodbus serialises requests with
-its own lock).  The link reconnects with exponential backoff; ``connected`` is False while it is down
-and the last state keeps its old ``t_mono_s``, so consumers see its age grow (the interlock holds on a
-stale state).  An unreachable drive at start does not fail ``async with``: the daemon must come up and
-show "spindle down" rather than crash-loop under systemd.
+its own lock).  The link reconnects with backoff (drivers/link.py); ``connected`` is False while it is
+down and the last state keeps its old ``t_mono_s``, so consumers see its age grow (the interlock holds
+on a stale state).
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
-import logging
 import time
 from collections.abc import Awaitable, Callable, Iterable
 from dataclasses import dataclass
@@ -22,12 +19,9 @@ from typing import Any
 from pymodbus.client import AsyncModbusTcpClient
 from pymodbus.exceptions import ModbusException
 
-from rtctl.drivers.link import Backoff, OutageLog, check_backoff
+from rtctl.drivers.link import Backoff, check_backoff
 from rtctl.drivers.spindle import Spindle, SpindleState
 from rtctl.errors import ConfigError, SpindleError
-from rtctl.tasks import cancel_and_wait
-
-log = logging.getLogger(__name__)
 
 DEFAULT_PORT = 5020  # not 502: an unprivileged sim must be able to bind it, and both sides agree
 
@@ -105,19 +99,17 @@ def contiguous_runs(addresses: Iterable[int]) -> list[tuple[int, int]]:
 class ModbusSpindle(Spindle):
     """:class:`Spindle` backend for a VFD on Modbus TCP."""
 
-    connected: bool  # set by the base; declared so mypy knows its type inside the retry loop
+    link_errors = (SpindleError, ModbusException, OSError, TimeoutError)
 
     def __init__(self, config: SpindleConfig) -> None:
-        super().__init__()
         config.validate()
         self.config = config
+        super().__init__(
+            f"spindle {config.host}:{config.port} device {config.device_id}",
+            Backoff(config.reconnect_min_s, config.reconnect_max_s),
+        )
         self.status_word = 0  # raw, for status displays (the drive's own at-speed bit lives here)
-        self.reconnects = 0  # successful connections after the first
-        self._ever_up = False
         self._client: AsyncModbusTcpClient | None = None
-        self._stack = contextlib.AsyncExitStack()
-        self._task: asyncio.Task[None] | None = None
-        self._outage = OutageLog(log, f"spindle link {config.host}:{config.port}")
 
     @property
     def drive_at_speed(self) -> bool:
@@ -156,38 +148,20 @@ class ModbusSpindle(Spindle):
         if rr.isError():
             raise SpindleError(f"spindle refused write of register {address}: {rr}")
 
-    # -- lifetime -------------------------------------------------------------------------------
-    async def _open(self) -> None:
-        tg = await self._stack.enter_async_context(asyncio.TaskGroup())
-        self._task = tg.create_task(self._run(), name=f"spindle-poll-{self.config.host}:{self.config.port}")
-
-    async def _close(self) -> None:
-        await cancel_and_wait(self._task)
-        await self._stack.aclose()
-        self._task = None
-
-    async def _run(self) -> None:
+    # -- the session ----------------------------------------------------------------------------
+    async def _session(self) -> None:
         c = self.config
-        backoff = Backoff(c.reconnect_min_s, c.reconnect_max_s)
-        while True:
-            client = AsyncModbusTcpClient(
-                c.host, port=c.port, name="spindle", timeout=c.timeout_s, retries=0, reconnect_delay=0
-            )
-            try:
-                if not await client.connect():
-                    raise SpindleError(f"cannot connect to spindle {c.host}:{c.port}")
-                self._client = client
-                await self._poll(client)  # returns only by raising
-            except (TimeoutError, SpindleError, ModbusException, OSError) as exc:
-                if self.connected:  # it was up: a fresh outage starts the backoff afresh
-                    backoff.reset()
-                    self._outage.up()
-                self._outage.down(exc)
-            finally:
-                self.connected = False
-                self._client = None
-                client.close()
-            await asyncio.sleep(backoff.next_s())
+        client = AsyncModbusTcpClient(
+            c.host, port=c.port, name="spindle", timeout=c.timeout_s, retries=0, reconnect_delay=0
+        )
+        try:
+            if not await client.connect():
+                raise SpindleError(f"cannot connect to {c.host}:{c.port}")
+            self._client = client
+            await self._poll(client)  # returns only by raising
+        finally:
+            self._client = None
+            client.close()
 
     async def _poll(self, client: AsyncModbusTcpClient) -> None:
         c = self.config
@@ -207,12 +181,7 @@ class ModbusSpindle(Spindle):
                 fault_code=ir[c.ir_fault_code],
                 t_mono_s=time.monotonic(),
             )
-            if not self.connected:
-                if self._ever_up:
-                    self.reconnects += 1
-                self._ever_up = True
-                log.info("spindle link up: %s:%d device %d", c.host, c.port, c.device_id)
-            self.connected = True
+            self._up()  # after the first read: a port that accepts but does not answer is not up
             # absolute deadlines: the period does not drift by the request time
             next_s += c.poll_period_s
             now = time.monotonic()

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
+from abc import abstractmethod
 from dataclasses import dataclass
-from types import TracebackType
-from typing import Self
+
+from rtctl.drivers.link import Backoff, SupervisedLink
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,12 +26,16 @@ class SpindleState:
         return abs(self.speed_rpm - self.setpoint_rpm) <= tolerance_frac * self.setpoint_rpm
 
 
-class Spindle(ABC):
-    """Async-context-managed spindle link; the backend polls the drive in its own task."""
+class Spindle(SupervisedLink):
+    """Async-context-managed spindle link (drivers/link.py); the backend's session polls the drive.
 
-    def __init__(self) -> None:
+    An unreachable drive does not fail ``async with``: the daemon comes up and shows "spindle down"
+    rather than crash-loop under systemd.
+    """
+
+    def __init__(self, what: str = "spindle", backoff: Backoff | None = None) -> None:
+        super().__init__(what, backoff)
         self._state: SpindleState | None = None
-        self.connected = False
 
     def state(self) -> SpindleState | None:
         """The newest read-back, or None before the first; never blocks."""
@@ -48,18 +52,3 @@ class Spindle(ABC):
     @abstractmethod
     async def reset_fault(self) -> None:
         """Acknowledge a drive fault."""
-
-    @abstractmethod
-    async def _open(self) -> None: ...
-
-    @abstractmethod
-    async def _close(self) -> None: ...
-
-    async def __aenter__(self) -> Self:
-        await self._open()
-        return self
-
-    async def __aexit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        await self._close()

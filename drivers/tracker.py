@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import enum
 import time
-from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
-from types import TracebackType
-from typing import Self
+
+from rtctl.drivers.link import Backoff, SupervisedLink
+from rtctl.errors import TrackerError
 
 
 class TrackerStatus(enum.IntFlag):
@@ -60,20 +60,23 @@ class TrackerCounters:
     samples: int = 0
     malformed: int = 0
     gaps: int = 0  # samples missing by sequence number
-    reconnects: int = 0
 
 
-class Tracker(ABC):
-    """Async-context-managed tracker link.
+class Tracker(SupervisedLink):
+    """Async-context-managed tracker link (drivers/link.py: reconnects, ``connected``, ``link``).
 
-    ``async with backend as tracker:`` connects and starts the stream; leaving the block stops it.
-    Backends call :meth:`_publish` for each parsed sample; the base keeps the newest.
+    ``async with backend as tracker:`` connects and starts the stream, or raises
+    :class:`TrackerError` if the first connection fails; leaving the block stops it.  Backends
+    implement ``_session`` and call :meth:`_publish` for each parsed sample; the base keeps the newest.
     """
 
-    def __init__(self) -> None:
+    required_at_start = True  # with feedback on, the daemon must not come up blind
+    start_error = TrackerError
+
+    def __init__(self, what: str = "tracker", backoff: Backoff | None = None) -> None:
+        super().__init__(what, backoff)
         self._latest: TrackerSample | None = None
         self.counters = TrackerCounters()
-        self.connected = False
         # Called with every sample as it arrives (e.g. the pose estimator), on the loop thread.
         self.on_sample: Callable[[TrackerSample], None] | None = None
 
@@ -89,20 +92,3 @@ class Tracker(ABC):
         self._latest = sample
         if self.on_sample is not None:
             self.on_sample(sample)
-
-    @abstractmethod
-    async def _open(self) -> None:
-        """Connect and start streaming (backend hook)."""
-
-    @abstractmethod
-    async def _close(self) -> None:
-        """Stop and disconnect (backend hook); must not raise on an already-dead link."""
-
-    async def __aenter__(self) -> Self:
-        await self._open()
-        return self
-
-    async def __aexit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        await self._close()

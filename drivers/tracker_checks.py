@@ -1,4 +1,4 @@
-"""Checks every tracker backend applies to a sample before publishing it, and a log limiter.
+"""Checks every tracker backend applies to a sample before publishing it.
 
 A sample is accepted only if all seven numbers are finite, the quaternion is a unit quaternion
 (within 1e-3) and no reserved status bit is set. These are the protocol's rules
@@ -12,9 +12,6 @@ backends reject the same things.
 """
 
 from __future__ import annotations
-
-import logging
-import time
 
 from rtctl.drivers.tracker import TrackerSample, TrackerStatus
 
@@ -54,28 +51,3 @@ def sample_or_reason(
     return TrackerSample(
         seq, t_tracker_s, t_rx_mono_s, (x_mm, y_mm, z_mm), (qw, qx, qy, qz), TrackerStatus(status)
     )
-
-
-class LogLimiter:
-    """Logs at most one message per ``interval_s``; reports how many were suppressed meanwhile.
-
-    Malformed input can arrive 1000 times a second; logging each would itself stall the loop.
-    """
-
-    def __init__(self, logger: logging.Logger, interval_s: float = 1.0) -> None:
-        self._log = logger
-        self._interval_s = interval_s
-        self._next_s = 0.0
-        self._suppressed = 0
-
-    def warning(self, msg: str, *args: object) -> None:
-        now = time.monotonic()
-        if now < self._next_s:
-            self._suppressed += 1
-            return
-        if self._suppressed:
-            msg += " (%d similar suppressed)"
-            args = (*args, self._suppressed)
-        self._suppressed = 0
-        self._next_s = now + self._interval_s
-        self._log.warning(msg, *args)

@@ -240,7 +240,7 @@ class Daemon:
             "spindle": self._spindle_status(),
             "telemetry": None
             if self.telemetry is None
-            else {"connected": self.telemetry.connected, "dropped": self.telemetry.counters.dropped},
+            else {**self.telemetry.link_status(), "dropped": self.telemetry.counters.dropped},
         }
 
     def _tracker_status(self, now: float) -> dict[str, Any] | None:
@@ -255,7 +255,7 @@ class Daemon:
             return None if unused is None else out | {"connected": False}
         sample = tr.latest()
         return out | {
-            "connected": tr.connected,
+            **tr.link_status(),  # connected, reconnects, outages, last_error: as for every link
             "status": int(sample.status) if sample else None,
             "age_ms": round(ctl.pose_source.age_ms(sample, now), 2) if sample else None,
             "samples": tr.counters.samples,
@@ -267,7 +267,7 @@ class Daemon:
             return None
         s = self.spindle.state()
         return {
-            "connected": self.spindle.connected,
+            **self.spindle.link_status(),
             "speed_rpm": s.speed_rpm if s else None,
             "setpoint_rpm": s.setpoint_rpm if s else None,
             "running": s.running if s else None,

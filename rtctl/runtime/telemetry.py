@@ -13,8 +13,8 @@ network:
 - ``<prefix>/<cell>/state`` is retained "online" after connecting, "offline" on a clean exit, and
   the broker publishes the last will "offline" (retained) when the link dies.
 
-The broker being down only means the connection task sleeps with exponential backoff and retries;
-offers keep landing in the slots and the queue.  The optional command topic is in
+The broker being down only means the link (drivers/link.py) waits with backoff and retries; offers
+keep landing in the slots and the queue.  The optional command topic is in
 :mod:`rtctl.runtime.mqtt_auth` and docs/mqtt.md.
 """
 
@@ -29,12 +29,11 @@ import logging
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import asdict, dataclass
-from types import TracebackType
-from typing import Any, Self
+from typing import Any
 
 import aiomqtt
 
-from rtctl.drivers.link import Backoff, OutageLog, check_backoff
+from rtctl.drivers.link import Backoff, SupervisedLink, check_backoff
 from rtctl.errors import ConfigError
 from rtctl.runtime.mqtt_auth import (
     ALLOWED_COMMANDS,
@@ -43,7 +42,6 @@ from rtctl.runtime.mqtt_auth import (
     CommandVerifier,
     read_secret,
 )
-from rtctl.tasks import cancel_and_wait
 
 log = logging.getLogger(__name__)
 
@@ -121,20 +119,24 @@ class TelemetryCounters:
     dropped: int = 0  # alarms lost because the queue was full (oldest first)
     published: int = 0
     publish_errors: int = 0
-    connects: int = 0
     commands_accepted: int = 0
     commands_rejected: int = 0
     commands_timed_out: int = 0  # not verified, obeyed and answered within mqtt.command_timeout_s
 
 
-class Telemetry:
+class Telemetry(SupervisedLink):
     """``async with Telemetry(cfg, on_command=...) as tm:``; the offer_* calls are loop-safe and O(1)."""
+
+    link_errors = (aiomqtt.MqttError, OSError, TimeoutError)
 
     def __init__(self, config: MqttConfig, *, on_command: OnCommand | None = None) -> None:
         config.validate()
         self.config = config
+        super().__init__(
+            f"mqtt broker {config.host}:{config.port}",
+            Backoff(config.reconnect_min_s, config.reconnect_max_s),
+        )
         self.counters = TelemetryCounters()
-        self.connected = False
         self._status: dict[str, Any] | None = None
         self._metrics: dict[str, Any] | None = None
         self._alarms: collections.deque[dict[str, Any]] = collections.deque()
@@ -155,8 +157,6 @@ class Telemetry:
                 )
         except (OSError, ValueError) as exc:
             raise ConfigError(f"mqtt: cannot read a secret file: {exc}") from exc
-        self._stack = contextlib.AsyncExitStack()
-        self._task: asyncio.Task[None] | None = None
 
     # -- called from the control loop: memory only ------------------------------------------------
     def offer_status(self, status: dict[str, Any]) -> None:
@@ -177,18 +177,6 @@ class Telemetry:
             self._alarms.popleft()
             self.counters.dropped += 1
         self._alarms.append(dict(alarm))
-
-    # -- lifetime ---------------------------------------------------------------------------------
-    async def __aenter__(self) -> Self:
-        tg = await self._stack.enter_async_context(asyncio.TaskGroup())
-        self._task = tg.create_task(self._run(), name=f"mqtt-{self.config.host}:{self.config.port}")
-        return self
-
-    async def __aexit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        await cancel_and_wait(self._task)
-        await self._stack.aclose()
 
     def _client(self) -> aiomqtt.Client:
         c = self.config
@@ -211,36 +199,21 @@ class Telemetry:
             max_queued_incoming_messages=c.command_queue,
         )
 
-    async def _run(self) -> None:
+    async def _session(self) -> None:
         c = self.config
-        backoff = Backoff(c.reconnect_min_s, c.reconnect_max_s)
-        outage = OutageLog(log, f"mqtt broker {c.host}:{c.port}")
-        while True:
+        async with self._client() as client:
+            await client.publish(c.topic("state"), b"online", qos=1, retain=True)
+            self._up(f"as {c.topic('state')}")
             try:
-                async with self._client() as client:
-                    await client.publish(c.topic("state"), b"online", qos=1, retain=True)
-                    self.connected = True
-                    self.counters.connects += 1
-                    backoff.reset()
-                    outage.up()
-                    log.info("mqtt connected to %s:%d as %s", c.host, c.port, c.topic("state"))
-                    try:
-                        async with asyncio.TaskGroup() as tg:
-                            tg.create_task(self._publish_loop(client), name="mqtt-publish")
-                            tg.create_task(self._inbox_loop(client), name="mqtt-inbox")
-                    except asyncio.CancelledError:
-                        # leaving on purpose: say "offline" ourselves (the will is only for a dead link)
-                        self.connected = False
-                        with contextlib.suppress(aiomqtt.MqttError, TimeoutError):
-                            await client.publish(
-                                c.topic("state"), b"offline", qos=1, retain=True, timeout=1.0
-                            )
-                        raise
-            except* (aiomqtt.MqttError, OSError) as eg:
-                outage.down(eg.exceptions[0])
-            finally:
+                async with asyncio.TaskGroup() as tg:
+                    tg.create_task(self._publish_loop(client), name="mqtt-publish")
+                    tg.create_task(self._inbox_loop(client), name="mqtt-inbox")
+            except asyncio.CancelledError:
+                # leaving on purpose: say "offline" ourselves (the will is only for a dead link)
                 self.connected = False
-            await asyncio.sleep(backoff.next_s())
+                with contextlib.suppress(aiomqtt.MqttError, TimeoutError):
+                    await client.publish(c.topic("state"), b"offline", qos=1, retain=True, timeout=1.0)
+                raise
 
     async def _publish_loop(self, client: aiomqtt.Client) -> None:
         c = self.config
@@ -258,7 +231,7 @@ class Telemetry:
                     else:
                         self._metrics = None
                     if leaf == "metrics":
-                        snapshot = {**snapshot, "telemetry": asdict(self.counters)}
+                        snapshot = {**snapshot, "telemetry": asdict(self.counters) | asdict(self.link)}
                     await self._send(client, c.topic(leaf), snapshot, qos=0)
             next_s += period_s
             now = time.monotonic()

@@ -6,6 +6,7 @@ tests; this one only publishes what a test puts in, stamped on the test's clock.
 
 from __future__ import annotations
 
+import asyncio
 import time
 from collections.abc import Callable
 
@@ -23,8 +24,8 @@ class MemoryTracker(Tracker):
         self.clock = clock  # monotonic seconds: the samples' receive (and tracker) time
         self.connected = True
 
-    async def _open(self) -> None: ...
-    async def _close(self) -> None: ...
+    async def _session(self) -> None:
+        await asyncio.Event().wait()  # a link that never drops
 
     def put(
         self,

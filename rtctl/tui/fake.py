@@ -67,6 +67,9 @@ EXAMPLE_STATUS: dict[str, Any] = {
     "tracker": {
         "used": True,
         "connected": True,
+        "reconnects": 0,
+        "outages": 0,
+        "last_error": None,
         "status": 0,
         "age_ms": 0.41,
         "samples": 192804,
@@ -87,13 +90,16 @@ EXAMPLE_STATUS_SPINDLE_MQTT: dict[str, Any] = {
     **EXAMPLE_STATUS,
     "spindle": {
         "connected": True,
+        "reconnects": 0,
+        "outages": 0,
+        "last_error": None,
         "speed_rpm": 998.0,
         "setpoint_rpm": 1000.0,
         "running": True,
         "fault": False,
         "fault_code": 0,
     },
-    "telemetry": {"connected": True, "dropped": 0},
+    "telemetry": {"connected": True, "reconnects": 0, "outages": 0, "last_error": None, "dropped": 0},
 }
 
 

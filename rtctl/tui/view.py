@@ -193,6 +193,7 @@ def tracker_table(v: object) -> Table:
         if "samples" not in v:
             return g  # no tracker opened at all
     g.add_row("link", flag(v.get("connected"), "connected", "DISCONNECTED"))
+    outage_row(g, v)
     g.add_row("status", tracker_bits(v.get("status")))
     g.add_row("age", fmt(v.get("age_ms"), ".1f", "ms"))
     g.add_row("samples", fmt(v.get("samples"), ".0f"))
@@ -200,6 +201,16 @@ def tracker_table(v: object) -> Table:
     g.add_row("malformed", Text(fmt(bad, ".0f"), style="bold red" if bad else ""))
     return g
 
+
+def outage_row(g: Table, v: Mapping[str, Any]) -> None:
+    """A device link's outages (drivers/link.py: every link reports these keys), once it had one."""
+    n = num(v.get("outages"))
+    if n:
+        last = v.get("last_error") or DASH
+        g.add_row("outages", Text(f"{n:.0f} ({v.get('reconnects', 0)} back), last: {last}", style="yellow"))
+
+
+_LINK_KEYS = {"connected", "reconnects", "outages", "last_error"}
 
 # Labels for the spindle fields the Modbus driver knows (drivers/spindle.py: SpindleState).
 _SPINDLE_LABELS = {
@@ -228,7 +239,8 @@ def spindle_table(v: object) -> Table:
             g.add_row(
                 "fault", Text(f"FAULT {code}" if fault else "none", style="bold red" if fault else "dim")
             )
-    shown = {*_SPINDLE_LABELS, "connected", "running", "at_speed", "fault", "fault_code"}
+    outage_row(g, v)
+    shown = {*_SPINDLE_LABELS, *_LINK_KEYS, "running", "at_speed", "fault", "fault_code"}
     for key, val in v.items():
         if key not in shown:
             g.add_row(str(key), _scalar(val))

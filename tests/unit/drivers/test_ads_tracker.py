@@ -5,7 +5,6 @@ from __future__ import annotations
 import asyncio
 import socket
 import struct
-import threading
 import time
 from collections.abc import Callable
 from contextlib import AsyncExitStack
@@ -61,8 +60,15 @@ def test_config_rejects_bad_values_naming_the_field() -> None:
 async def test_samples_arrive_from_plc_variables_off_the_loop() -> None:
     async with peer() as plc, AdsTracker(fast(plc.port)) as tracker:
         assert tracker.connected
-        assert any(t.name.startswith("ads-tracker") for t in threading.enumerate())
         await wait_for(lambda: tracker.counters.samples > 0)
+        # Block the loop: the worker thread goes on reading, so samples stamped meanwhile arrive.
+        stamps: list[float] = []
+        tracker.on_sample = lambda s: stamps.append(s.t_rx_mono_s)
+        t0 = time.monotonic()
+        time.sleep(0.05)
+        t1 = time.monotonic()
+        await wait_for(lambda: bool(stamps) and stamps[-1] > t1)
+        assert sum(t0 < t < t1 for t in stamps) >= 5
         n0 = tracker.counters.samples
         ticks = 0
         # The loop keeps turning while the worker polls (event counts: the poll rate on this
@@ -115,7 +121,7 @@ async def test_server_gone_marks_disconnected_age_grows_then_reconnects() -> Non
             await wait_for(lambda: tracker.connected, 2.0)
             n0 = tracker.counters.samples
             await wait_for(lambda: tracker.counters.samples > n0 + 10, 1.0)
-        assert tracker.counters.reconnects == 1
+        assert tracker.link.reconnects == 1
 
 
 async def test_dropout_means_no_new_samples_so_the_age_grows() -> None:

@@ -218,7 +218,7 @@ async def test_server_gone_marks_disconnected_then_reconnects_when_it_returns() 
             await wait_for(lambda: tracker.connected, 2.0)
             n0 = tracker.counters.samples
             await wait_for(lambda: tracker.counters.samples > n0 + 10, 1.0)
-        assert tracker.counters.reconnects == 1
+        assert tracker.link.reconnects == 1
         assert srv.counters.clients_total == 1
     assert not tracker.connected
 
@@ -227,10 +227,10 @@ async def test_disconnect_command_and_silent_link_both_reconnect() -> None:
     async with sim() as srv, AT960Tracker(fast(srv.port, silence_timeout_s=0.1)) as tracker:
         await wait_for(lambda: tracker.counters.samples > 10)
         assert srv.command("disconnect") == "ok disconnect"
-        await wait_for(lambda: tracker.counters.reconnects == 1, 2.0)
+        await wait_for(lambda: tracker.link.reconnects == 1, 2.0)
         srv.dropout(0.05)  # shorter than the silence limit: seq gap, no reconnect
         await asyncio.sleep(0.1)
-        assert tracker.counters.reconnects == 1 and tracker.counters.gaps >= 40
+        assert tracker.link.reconnects == 1 and tracker.counters.gaps >= 40
         srv.dropout(0.5)  # longer: the link is presumed dead and reopened
         await wait_for(lambda: not tracker.connected, 1.0)
-        await wait_for(lambda: tracker.connected and tracker.counters.reconnects >= 2, 2.0)
+        await wait_for(lambda: tracker.connected and tracker.link.reconnects >= 2, 2.0)

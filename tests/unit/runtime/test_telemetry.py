@@ -177,7 +177,7 @@ async def test_broker_killed_offers_stay_fast_drops_counted_and_telemetry_resume
         assert alarms == list(range(150, 200))  # the newest 50, in order
         tm.offer_status({"phase": "back"})
         await wait_for(lambda: any(b"back" in p for _, _, p, _ in sub.on("rtctl/cell1/status")))
-        assert tm.counters.connects == 2
+        assert tm.link.reconnects == 1 and tm.link.outages == 1
 
 
 async def test_offers_never_block_or_raise_when_there_is_no_broker() -> None:

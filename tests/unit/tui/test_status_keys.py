@@ -27,8 +27,7 @@ def text(renderable: object) -> str:
 
 
 class OneSampleTracker(Tracker):
-    async def _open(self) -> None: ...
-    async def _close(self) -> None: ...
+    async def _session(self) -> None: ...
 
 
 def key_tree(v: Any) -> Any:
@@ -46,8 +45,7 @@ class ReadBackSpindle(Spindle):
     async def set_speed(self, rpm: float) -> None: ...
     async def stop(self) -> None: ...
     async def reset_fault(self) -> None: ...
-    async def _open(self) -> None: ...
-    async def _close(self) -> None: ...
+    async def _session(self) -> None: ...
 
 
 def daemon_with_a_cycle(cfg: Config) -> Daemon:
@@ -99,7 +97,10 @@ async def test_with_a_spindle_and_mqtt_the_tui_shows_every_field_the_daemon_send
     assert "FAULT 49" in rows[4]  # the code with the fault (0x31)
     # ... and the telemetry link, which has no panel of its own, is listed with its fields.
     extras = text(view.extras_table(real))
-    assert extras.split() == ["telemetry", "connected", "False", "dropped", "0"]
+    assert extras.split() == [
+        *("telemetry", "connected", "False", "reconnects", "0", "outages", "0", "last_error", "—"),
+        *("dropped", "0"),
+    ]
 
 
 async def test_a_refused_command_names_its_code_in_the_reply() -> None:

@@ -83,6 +83,15 @@ def test_spindle_fields_and_unknown_spindle_fields() -> None:
     assert "none" not in unknown and "no" in unknown  # link down; fault unknown, not "none"
 
 
+def test_a_link_that_had_an_outage_says_how_many_and_why_in_both_panels() -> None:
+    link = {"connected": True, "reconnects": 2, "outages": 3, "last_error": "connection refused"}
+    for table in (view.tracker_table, view.spindle_table):
+        out = text(table(link))
+        assert "outages" in out and "3 (2 back), last: connection refused" in out
+        assert "outages" not in text(table({**link, "outages": 0}))  # a quiet link: no line
+        assert "last_error" not in out and "reconnects" not in out  # no raw key rows
+
+
 def test_unknown_top_level_fields_are_listed_not_dropped() -> None:
     status = dict(EXAMPLE_STATUS, latency_us={"p50": 210.0, "p99": 612.0}, uptime_s=12)
     out = text(view.extras_table(status))
