@@ -105,12 +105,6 @@ class LinkCounters:
     last_error: str | None = None  # why it last went down or failed to come up
 
 
-def _reason(exc: BaseException) -> BaseException:
-    while isinstance(exc, BaseExceptionGroup):  # a session's own TaskGroup wraps what it raised
-        exc = exc.exceptions[0]
-    return exc
-
-
 class SupervisedLink(ABC):
     """Base of every device link: runs :meth:`_session` again and again with backoff between attempts.
 
@@ -166,7 +160,7 @@ class SupervisedLink(ABC):
         if self._first is not None and not self._first.done():
             self._first.set_result(None)
 
-    def _down(self, reason: BaseException | str) -> None:
+    def _down(self, reason: BaseException) -> None:
         self.connected = False
         self.link.last_error = _text(reason)
         if self._down_since_s is None:
@@ -176,18 +170,19 @@ class SupervisedLink(ABC):
 
     async def _supervise(self) -> None:
         while True:
-            reason: BaseException | str = "the session ended"
+            reason: BaseException = DeviceError("the session ended")
             try:
                 await self._session()
             except* self.link_errors as group:
-                reason = _reason(group)
+                reason = group.exceptions[0]
+                while isinstance(reason, BaseExceptionGroup):  # from the session's own TaskGroup
+                    reason = reason.exceptions[0]
             finally:
                 self.connected = False
             if self._first is not None and not self._first.done():
                 err = self.start_error(f"{self.what}: {_text(reason)}")
-                # A session's own worded error (TrackerError("cannot connect: ...")) passes its cause on.
-                cause = reason.__cause__ if isinstance(reason, DeviceError) else None
-                err.__cause__ = cause or _exc(reason)
+                # A session's worded error (TrackerError("cannot connect: ...")) passes its cause on.
+                err.__cause__ = reason.__cause__ or reason
                 self._first.set_exception(err)
                 return
             self._down(reason)
@@ -230,9 +225,5 @@ class SupervisedLink(ABC):
         await self._close()
 
 
-def _exc(reason: BaseException | str) -> BaseException | None:
-    return reason if isinstance(reason, BaseException) else None
-
-
-def _text(reason: BaseException | str) -> str:
+def _text(reason: BaseException) -> str:
     return str(reason) or type(reason).__name__
