@@ -121,7 +121,7 @@ async def test_server_gone_marks_disconnected_age_grows_then_reconnects() -> Non
             await wait_for(lambda: tracker.connected, 2.0)
             n0 = tracker.counters.samples
             await wait_for(lambda: tracker.counters.samples > n0 + 10, 1.0)
-        assert tracker.link.reconnects == 1
+        assert tracker.link.reconnects == 1 and tracker.link.outages == 1
 
 
 async def test_dropout_means_no_new_samples_so_the_age_grows() -> None:

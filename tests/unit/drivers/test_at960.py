@@ -219,6 +219,7 @@ async def test_server_gone_marks_disconnected_then_reconnects_when_it_returns() 
             n0 = tracker.counters.samples
             await wait_for(lambda: tracker.counters.samples > n0 + 10, 1.0)
         assert tracker.link.reconnects == 1
+        assert tracker.link.outages == 1  # one outage, however many attempts failed in it
         assert srv.counters.clients_total == 1
     assert not tracker.connected
 

@@ -95,7 +95,13 @@ async def test_server_down_shows_disconnected_and_reconnects() -> None:
             assert spindle.state() is last  # no fresh data while down: its age grows
             async with SpindleServer(SpindleSimConfig(port=port)):
                 await wait_for(lambda: spindle.connected, timeout_s=3.0)
-                assert spindle.link.reconnects == 1
+                assert spindle.link_status() | {"last_error": None} == {
+                    "connected": True,
+                    "reconnects": 1,
+                    "outages": 1,  # one, however many attempts failed while the drive was away
+                    "last_error": None,
+                }
+                assert spindle.link.last_error is not None
                 await spindle.set_speed(1000.0)
 
 
