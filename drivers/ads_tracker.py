@@ -27,10 +27,11 @@ from typing import Any
 
 import pyads
 
-from rtctl.drivers.link import Backoff, check_backoff
+from rtctl.configcheck import Require, Rule, backoff, port, positive
+from rtctl.drivers.link import Backoff
 from rtctl.drivers.tracker import Tracker
 from rtctl.drivers.tracker_checks import LogLimiter, sample_or_reason
-from rtctl.errors import AdsError, ConfigError
+from rtctl.errors import AdsError
 
 log = logging.getLogger(__name__)
 
@@ -56,18 +57,17 @@ class AdsTrackerConfig:
     reconnect_min_s: float = 0.05
     reconnect_max_s: float = 2.0
 
-    def __post_init__(self) -> None:
+    def check(self) -> list[Rule]:
+        """The section's rules (rtctl/configcheck.py); the daemon checks them at start."""
         parts = self.ams_net_id.split(".")
-        if len(parts) != 6 or not all(p.isdigit() and int(p) < 256 for p in parts):
-            raise ConfigError(
-                f"AdsTrackerConfig.ams_net_id must look like 5.12.34.56.1.1 (got {self.ams_net_id!r})"
-            )
-        if not 0 < self.tcp_port < 65536:
-            raise ConfigError(f"AdsTrackerConfig.tcp_port must be 1..65535 (got {self.tcp_port!r})")
-        for name in ("poll_period_s", "timeout_s", "connect_timeout_s"):
-            if not getattr(self, name) > 0.0:
-                raise ConfigError(f"AdsTrackerConfig.{name} must be > 0 s (got {getattr(self, name)!r})")
-        check_backoff("AdsTrackerConfig", self.reconnect_min_s, self.reconnect_max_s)
+        net_id_ok = len(parts) == 6 and all(p.isdigit() and int(p) < 256 for p in parts)
+        return [
+            Require("ams_net_id", net_id_ok, "must look like 5.12.34.56.1.1", self.ams_net_id),
+            port("ams_port"),
+            port("tcp_port"),
+            *positive("poll_period_s", "timeout_s", "connect_timeout_s"),
+            *backoff(self.reconnect_min_s),
+        ]
 
     @property
     def where(self) -> str:

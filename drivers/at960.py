@@ -21,10 +21,11 @@ import logging
 import time
 from dataclasses import dataclass
 
-from rtctl.drivers.link import Backoff, check_backoff
+from rtctl.configcheck import Rule, backoff, port, positive
+from rtctl.drivers.link import Backoff
 from rtctl.drivers.tracker import Tracker, TrackerSample
 from rtctl.drivers.tracker_checks import LogLimiter, sample_or_reason
-from rtctl.errors import ConfigError, ProtocolError, TrackerError
+from rtctl.errors import ProtocolError, TrackerError
 from rtctl.tasks import cancel_and_wait
 
 log = logging.getLogger(__name__)
@@ -45,14 +46,13 @@ class AT960Config:
     reconnect_min_s: float = 0.05  # first backoff; doubles per failed attempt
     reconnect_max_s: float = 2.0
 
-    def __post_init__(self) -> None:
-        if not 0 < self.port < 65536:
-            raise ConfigError(f"AT960Config.port must be 1..65535 (got {self.port!r})")
-        for name in ("connect_timeout_s", "silence_timeout_s"):
-            value = getattr(self, name)
-            if not value > 0.0:
-                raise ConfigError(f"AT960Config.{name} must be > 0 s (got {value!r})")
-        check_backoff("AT960Config", self.reconnect_min_s, self.reconnect_max_s)
+    def check(self) -> list[Rule]:
+        """The section's rules (rtctl/configcheck.py); the daemon checks them at start."""
+        return [
+            port("port"),
+            *positive("connect_timeout_s", "silence_timeout_s"),
+            *backoff(self.reconnect_min_s),
+        ]
 
 
 def parse_sample_line(line: bytes, t_rx_mono_s: float) -> TrackerSample | str:

@@ -22,9 +22,10 @@ from typing import Any
 from pymodbus.client import AsyncModbusTcpClient
 from pymodbus.exceptions import ModbusException
 
-from rtctl.drivers.link import Backoff, OutageLog, check_backoff
+from rtctl.configcheck import InRange, Require, Rule, backoff, port, positive, validated
+from rtctl.drivers.link import Backoff, OutageLog
 from rtctl.drivers.spindle import Spindle, SpindleState
-from rtctl.errors import ConfigError, SpindleError
+from rtctl.errors import SpindleError
 from rtctl.tasks import cancel_and_wait
 
 log = logging.getLogger(__name__)
@@ -65,26 +66,37 @@ class SpindleConfig:
     st_at_speed_bit: int = 1
     st_fault_bit: int = 2
 
+    def check(self) -> list[Rule]:
+        """The section's rules (rtctl/configcheck.py); the daemon checks them at start."""
+        registers = ("hr_command", "hr_setpoint", "ir_status", "ir_speed", "ir_fault_code")
+        bits = ("cmd_run_bit", "cmd_reset_bit", "st_running_bit", "st_at_speed_bit", "st_fault_bit")
+        inputs = (self.ir_status, self.ir_speed, self.ir_fault_code)
+        fits = self.rpm_per_count > 0 and self.max_rpm / self.rpm_per_count <= 0xFFFF
+        return [
+            port("port"),
+            *positive("timeout_s", "poll_period_s", "max_rpm", "rpm_per_count"),
+            *backoff(self.reconnect_min_s),
+            InRange("device_id", 0, 247),
+            *(InRange(k, 0, 0xFFFF) for k in registers),
+            *(InRange(k, 0, 15) for k in bits),
+            Require(
+                "hr_setpoint",
+                self.hr_command != self.hr_setpoint,
+                "must differ from {sec}hr_command",
+                self.hr_setpoint,
+            ),
+            Require(
+                "ir_status",
+                len(set(inputs)) == 3,
+                "must differ from {sec}ir_speed and {sec}ir_fault_code, and they from each other",
+                inputs,
+            ),
+            Require("max_rpm", fits, "does not fit a 16-bit register at {sec}rpm_per_count", self.max_rpm),
+        ]
+
     def validate(self) -> None:
-        """Raise ConfigError naming the key of the first bad value."""
-        for key in ("timeout_s", "poll_period_s", "max_rpm", "rpm_per_count"):
-            if not getattr(self, key) > 0:
-                raise ConfigError(f"spindle.{key} must be > 0 (got {getattr(self, key)!r})")
-        check_backoff("spindle", self.reconnect_min_s, self.reconnect_max_s)
-        if not 0 <= self.device_id <= 247:
-            raise ConfigError(f"spindle.device_id must be 0..247 (got {self.device_id})")
-        for key in ("hr_command", "hr_setpoint", "ir_status", "ir_speed", "ir_fault_code"):
-            if not 0 <= getattr(self, key) <= 0xFFFF:
-                raise ConfigError(f"spindle.{key} must be 0..65535 (got {getattr(self, key)})")
-        if self.hr_command == self.hr_setpoint:
-            raise ConfigError("spindle.hr_command and spindle.hr_setpoint must differ")
-        if len({self.ir_status, self.ir_speed, self.ir_fault_code}) != 3:
-            raise ConfigError("spindle.ir_status, ir_speed, ir_fault_code must differ")
-        for key in ("cmd_run_bit", "cmd_reset_bit", "st_running_bit", "st_at_speed_bit", "st_fault_bit"):
-            if not 0 <= getattr(self, key) <= 15:
-                raise ConfigError(f"spindle.{key} must be 0..15 (got {getattr(self, key)})")
-        if self.max_rpm / self.rpm_per_count > 0xFFFF:
-            raise ConfigError("spindle.max_rpm does not fit a 16-bit register at spindle.rpm_per_count")
+        """ConfigError naming the key unless every rule holds (a spindle driver built on its own)."""
+        validated(self, prefix="spindle.modbus")
 
 
 def contiguous_runs(addresses: Iterable[int]) -> list[tuple[int, int]]:

@@ -30,6 +30,7 @@ def _run(args: argparse.Namespace) -> int:
         from dataclasses import replace
 
         cfg = replace(cfg, control=replace(cfg.control, feed_scale=args.feed_scale))
+        cfg = cfg.checked(where="--feed-scale")
     if args.path is not None:
         from rtctl.path import load_path
 

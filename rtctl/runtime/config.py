@@ -1,17 +1,22 @@
 """Typed configuration: one TOML file, given explicitly, validated at start.
 
 Every section is a frozen dataclass with safe defaults, so ``rtctl run`` with no file talks to the
-emulators on loopback.  Keys are checked strictly (unknown key → ConfigError naming it).
+emulators on loopback.  Keys are checked strictly (unknown key → ConfigError naming it); each
+section declares its ranges and rules in ``check()`` (rtctl/configcheck.py), and the whole tree is
+checked in one pass: by :func:`load_config` for a file, by :meth:`Config.checked` for a config built
+in code (the daemon calls it at start, so a ``replace()``-d section is checked too).
 """
 
 from __future__ import annotations
 
+import math
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Literal
 
 from rtctl.api import MAX_CLIENTS, MAX_REQUEST_BYTES, REQUEST_TIMEOUT_S
+from rtctl.configcheck import InRange, Require, Rule, port, positive, validated
 from rtctl.drivers.ads_tracker import AdsTrackerConfig
 from rtctl.drivers.at960 import AT960Config
 from rtctl.drivers.modbus_spindle import SpindleConfig
@@ -64,21 +69,15 @@ class RsiConfig:
     # 0: the wire sleeps until the packet.
     wire_spin_us: float = 200.0
 
-    def __post_init__(self) -> None:
-        if not 0 < self.listen_port < 65536:
-            raise ConfigError(f"rsi.listen_port: must be 1..65535 (got {self.listen_port})")
-        # The timer is set 1 ms before the lead (rtctl/runtime/prepared.py): both must fit in a cycle.
-        if not 0.0 <= self.prepare_lead_ms < self.cycle_ms - 1:
-            raise ConfigError(
-                f"rsi.prepare_lead_ms: must be in [0, rsi.cycle_ms - 1 = {self.cycle_ms - 1}) "
-                f"(got {self.prepare_lead_ms})"
-            )
-        # The spin must end before the next packet's: at most half a cycle on either side.
-        if not 0.0 <= self.wire_spin_us <= self.cycle_ms * 500.0:
-            raise ConfigError(
-                f"rsi.wire_spin_us: must be in [0, rsi.cycle_ms / 2 = {self.cycle_ms * 500.0:g} µs] "
-                f"(got {self.wire_spin_us})"
-            )
+    def check(self) -> list[Rule]:
+        return [
+            port("listen_port"),
+            InRange("max_datagram_bytes", 1, 65507),  # a UDP datagram's largest payload (IPv4)
+            # The timer is set 1 ms before the lead (rtctl/runtime/prepared.py): both must fit in a cycle.
+            InRange("prepare_lead_ms", 0, self.cycle_ms - 1, hi_open=True, hi_key="{sec}cycle_ms - 1"),
+            # The spin must end before the next packet's: at most half a cycle on either side.
+            InRange("wire_spin_us", 0, self.cycle_ms * 500.0, hi_key="{sec}cycle_ms / 2 in µs"),
+        ]
 
 
 @dataclass(frozen=True)
@@ -104,12 +103,20 @@ class ControlConfig:
     estimator: bool = True  # Kalman-filter the tracker samples (False: raw newest sample)
     estimator_lead_ms: float = 0.0  # predict this far past the packet's arrival (see docs/estimator.md)
 
-    def __post_init__(self) -> None:
-        for name in ("kp", "ki", "kd"):
-            if getattr(self, name) < 0:
-                raise ConfigError(f"control.{name}: must be ≥ 0 (got {getattr(self, name)})")
-        if not 0 < self.feed_scale <= 100:
-            raise ConfigError(f"control.feed_scale: must be in (0, 100] (got {self.feed_scale})")
+    def check(self) -> list[Rule]:
+        at_least_0 = ("kp", "ki", "kd", "integral_limit_mm_s", "integral_limit_deg_s", "settle_time_s")
+        return [
+            *(InRange(k, 0) for k in (*at_least_0, "estimator_lead_ms")),
+            *positive("approach_speed_mm_s", "accel_mm_s2", "settle_tolerance_mm", "settle_timeout_s"),
+            InRange("feed_scale", 0, 100, lo_open=True),
+            # RetractPlan normalises it when a spindle fault comes: a zero vector has no direction.
+            Require(
+                "retract_normal_out",
+                math.hypot(*self.retract_normal_out) > 1e-9,
+                "must be a non-zero direction (base frame, out of the material)",
+                self.retract_normal_out,
+            ),
+        ]
 
 
 @dataclass(frozen=True)
@@ -126,10 +133,8 @@ class LimitsConfig:
     # out scheduler hiccups of a busy PC while the tool moves only ~0.03 mm at milling feeds.
     tracker_stale_ms: float = 20.0
 
-    def __post_init__(self) -> None:
-        for name, v in vars(self).items():
-            if not v > 0:
-                raise ConfigError(f"limits.{name}: must be > 0 (got {v})")
+    def check(self) -> list[Rule]:
+        return positive(*(f.name for f in fields(self)))
 
 
 @dataclass(frozen=True)
@@ -170,34 +175,40 @@ class RobotConfig:
     # shipped model, none otherwise.  Nothing in the daemon uses the compliance.
     joint_stiffness_nm_per_rad: tuple[float, ...] = ()
 
-    def __post_init__(self) -> None:
-        if (self.model == "urdf") != bool(self.urdf):
-            raise ConfigError(
-                f"robot.urdf: a URDF file goes with robot.model = 'urdf' and only with it "
-                f"(got robot.model = {self.model!r}, robot.urdf = {self.urdf!r})"
-            )
-        if self.model == "none":
-            for key in ("base_link", "tip_link", "joint_limits_deg", "joint_stiffness_nm_per_rad"):
-                if getattr(self, key):
-                    raise ConfigError(
-                        f"robot.{key}: robot.model = 'none' has no model to apply it to "
-                        f"(got {getattr(self, key)!r})"
-                    )
-        lims = self.joint_limits_deg
-        if lims and len(lims) != 6:
-            raise ConfigError(
-                f"robot.joint_limits_deg: must be 6 [lo, hi] pairs, A1..A6 (got {[list(p) for p in lims]})"
-            )
-        for i, (lo, hi) in enumerate(lims):
-            if not lo < hi:
-                raise ConfigError(
-                    f"robot.joint_limits_deg[{i}]: A{i + 1} needs lo < hi, degrees (got {[lo, hi]})"
+    def check(self) -> list[Rule]:
+        lims, k = self.joint_limits_deg, self.joint_stiffness_nm_per_rad
+        unused = ("base_link", "tip_link", "joint_limits_deg", "joint_stiffness_nm_per_rad")
+        return [
+            Require(
+                "urdf",
+                (self.model == "urdf") == bool(self.urdf),
+                f"a URDF file goes with {{sec}}model = 'urdf' and only with it (model {self.model!r})",
+                self.urdf,
+            ),
+            *(
+                Require(
+                    key,
+                    self.model != "none" or not getattr(self, key),
+                    "{sec}model = 'none' has no model to apply it to",
+                    getattr(self, key),
                 )
-        k = self.joint_stiffness_nm_per_rad
-        if k and (len(k) != 6 or not all(v > 0 for v in k)):
-            raise ConfigError(
-                f"robot.joint_stiffness_nm_per_rad: must be 6 positive values, N·m/rad (got {list(k)})"
-            )
+                for key in unused
+            ),
+            Require(
+                "joint_limits_deg",
+                len(lims) in (0, 6),
+                "must be 6 [lo, hi] pairs, A1..A6",
+                [list(p) for p in lims],
+            ),
+            *(
+                Require(f"joint_limits_deg[{i}]", lo < hi, f"A{i + 1} needs lo < hi, degrees", [lo, hi])
+                for i, (lo, hi) in enumerate(lims)
+            ),
+            Require(
+                "joint_stiffness_nm_per_rad", len(k) in (0, 6), "must be 6 positive values, N·m/rad", [*k]
+            ),
+            InRange("joint_stiffness_nm_per_rad", 0, lo_open=True),
+        ]
 
 
 @dataclass(frozen=True)
@@ -207,6 +218,9 @@ class SpindleLinkConfig:
     backend: Literal["modbus", "none"] = "none"
     rpm: float = 1000.0  # the thesis's spindle speed
     modbus: SpindleConfig = field(default_factory=SpindleConfig)
+
+    def check(self) -> list[Rule]:
+        return [InRange("rpm", 0, self.modbus.max_rpm, lo_open=True, hi_key="{sec}modbus.max_rpm")]
 
 
 @dataclass(frozen=True)
@@ -227,21 +241,22 @@ class ApiConfig:
     request_timeout_s: float = REQUEST_TIMEOUT_S
     max_clients: int = MAX_CLIENTS  # connections at once; more are answered "busy" and closed
 
-    def __post_init__(self) -> None:
-        for key in ("max_path_bytes", "max_request_bytes", "request_timeout_s", "max_clients"):
-            if not getattr(self, key) > 0:
-                raise ConfigError(f"api.{key}: must be > 0 (got {getattr(self, key)})")
+    def check(self) -> list[Rule]:
         # The socket commands the robot: a bit for "other" would let any local user do so, and a
         # value outside 0..0o777 is not a file mode at all (``mode = 660`` in decimal is 0o1224).
-        if not 0 <= self.mode <= 0o777:
-            raise ConfigError(
-                "api.mode: not a permission value 0o000..0o777; write it in octal, e.g. 0o660"
-                f" (got {self.mode} = {oct(self.mode)})"
-            )
-        if self.mode & 0o007:
-            raise ConfigError(
-                f"api.mode: must grant nothing to other users, e.g. 0o660 (got {oct(self.mode)})"
-            )
+        mode = self.mode
+        return [
+            *positive("max_path_bytes", "max_request_bytes", "request_timeout_s", "max_clients"),
+            Require(
+                "mode",
+                0 <= mode <= 0o777,
+                f"not a permission value 0o000..0o777; write it in octal, e.g. 0o660"
+                f" (got {mode} = {oct(mode)})",
+            ),
+            Require(
+                "mode", not mode & 0o007, f"must grant nothing to other users, e.g. 0o660 (got {oct(mode)})"
+            ),
+        ]
 
 
 @dataclass(frozen=True)
@@ -249,6 +264,9 @@ class RecorderConfig:
     enabled: bool = True
     directory: str = "recordings"
     flush_interval_s: float = 0.1
+
+    def check(self) -> list[Rule]:
+        return positive("flush_interval_s")
 
 
 @dataclass(frozen=True)
@@ -267,9 +285,20 @@ class Config:
     rt: RtConfig = field(default_factory=RtConfig)
     api: ApiConfig = field(default_factory=ApiConfig)
 
-    def __post_init__(self) -> None:
-        if self.rsi.correction == "joint" and self.robot.model == "none":
-            raise ConfigError("rsi.correction = 'joint' needs a robot model (robot.model)")
+    def check(self) -> list[Rule]:
+        joint_without_model = self.rsi.correction == "joint" and self.robot.model == "none"
+        return [
+            Require(
+                "rsi.correction",
+                not joint_without_model,
+                "'joint' needs a robot model (robot.model)",
+                "joint",
+            )
+        ]
+
+    def checked(self, where: str = "config built in code") -> Config:
+        """This config if every section's rules hold, else a ConfigError naming the dotted key."""
+        return validated(self, where=where)
 
 
 def load_config(file: Path | str | None) -> Config:
@@ -289,18 +318,10 @@ def load_config(file: Path | str | None) -> Config:
         raise ConfigError(f"{file}: not valid TOML: {exc}") from exc
     except RecursionError as exc:  # tomllib recurses once per nested array or inline table
         raise ConfigError(f"{file}: not valid TOML: nested too deeply") from exc
-    cfg = from_mapping(Config, data, where=str(file))
+    cfg = validated(from_mapping(Config, data, where=str(file)), where=str(file))
     if cfg.robot.urdf:
         cfg = replace(cfg, robot=replace(cfg.robot, urdf=resolve_urdf(cfg.robot, file)))
     r = cfg.robot
     if r.model == "urdf" or r.joint_limits_deg or r.base_link or r.tip_link:
         robot_model(r, where=str(file))  # the URDF, its chain, the limits: refused now, not at arm
-    try:
-        cfg.estimator.validate()
-        cfg.spindle.modbus.validate()
-        cfg.interlock.validate()
-        cfg.mqtt.validate()
-        cfg.rt.validate()
-    except ConfigError as exc:
-        raise ConfigError(f"{file}: {exc}") from exc
     return cfg

@@ -1,7 +1,9 @@
 """Generic, strict loading of frozen config dataclasses from TOML tables.
 
 Every key is checked: an unknown key, a wrong type or a non-finite number is a ConfigError that
-names the dotted key (``control.kp``) and the file, never a silent default.
+names the file and the dotted key (``rtctl.toml: control.kp: expected a number (got 'big')``),
+never a silent default.  Ranges and rules across keys are the sections' own (``check()``), checked
+over the whole tree once it is built (rtctl/configcheck.py, ``validated``), in the same form.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ T = TypeVar("T")
 
 
 def _fail(where: str, key: str, msg: str, value: object) -> ConfigError:
-    return ConfigError(f"{where}: key '{key}': {msg} (got {value!r})")
+    return ConfigError(f"{where}: {key}: {msg} (got {value!r})")
 
 
 def _convert(tp: Any, value: object, key: str, where: str) -> object:
@@ -85,14 +87,9 @@ def from_mapping(cls: type[T], data: dict[str, object], *, where: str, prefix: s
         key = f"{prefix}.{name}" if prefix else name
         if name not in fields:
             known = ", ".join(sorted(fields))
-            raise ConfigError(f"{where}: unknown key '{key}' (known keys here: {known})")
+            raise ConfigError(f"{where}: {key}: unknown key (known keys here: {known})")
         kwargs[name] = _convert(hints[name], value, key, where)
     try:
-        obj = cls(**kwargs)
-    except ConfigError as exc:  # a section's own range check: add the file it came from
-        if str(exc).startswith(where):
-            raise
-        raise ConfigError(f"{where}: {exc}") from exc
+        return cls(**kwargs)
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{where}: section '{prefix or '<top>'}': {exc}") from exc
-    return obj
+        raise ConfigError(f"{where}: {prefix or '<top>'}: {exc}") from exc

@@ -83,7 +83,7 @@ class Daemon:
         max_seconds: float | None = None,
         exit_when_done: bool = False,
     ) -> None:
-        self.cfg = config
+        self.cfg = config.checked()  # a config built in code is checked as a file's is (configcheck)
         self.path_file = path_file
         self.auto_start = auto_start
         self.socket_path = socket_path or (

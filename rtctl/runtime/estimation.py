@@ -36,7 +36,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
-from rtctl.errors import ConfigError, RtctlError
+from rtctl.configcheck import InRange, Rule, positive, validated
+from rtctl.errors import RtctlError
 from rtctl.geometry import quat_conj, quat_exp, quat_log, quat_mul, quat_to_zyx_deg, quat_wxyz_to_rot
 
 Vec = NDArray[np.float64]
@@ -48,7 +49,7 @@ class EstimatorNotReady(RtctlError):
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    """Estimator tuning; every field is validated (finite, > 0) by :meth:`validate`."""
+    """Estimator tuning (``[estimator]``); every field must be > 0 (:meth:`check`)."""
 
     tracker_range_m: float = 3.0  # tracker-to-probe distance, for the distance-dependent noise
     sigma_rot_deg: float = 0.005  # ±0.01° read as 2σ
@@ -69,16 +70,12 @@ class EstimatorConfig:
         """1σ position noise: (15 µm + 6 µm/m · range) / 2."""
         return (0.015 + 0.006 * self.tracker_range_m) / 2.0
 
-    def validate(self) -> EstimatorConfig:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
-                raise ConfigError(f"estimator.{f.name}: must be a finite number > 0, got {v!r}")
-        if self.gate_false_reject_prob >= 1.0:
-            raise ConfigError(
-                f"estimator.gate_false_reject_prob: must be < 1, got {self.gate_false_reject_prob!r}"
-            )
-        return self
+    def check(self) -> list[Rule]:
+        gate = "gate_false_reject_prob"  # a probability: 1 would reject every sample
+        return [
+            *positive(*(f.name for f in fields(self) if f.name != gate)),
+            InRange(gate, 0, 1, lo_open=True, hi_open=True),
+        ]
 
 
 class PoseEstimator:
@@ -89,7 +86,7 @@ class PoseEstimator:
     """
 
     def __init__(self, config: EstimatorConfig | None = None) -> None:
-        self.config = (config or EstimatorConfig()).validate()
+        self.config = validated(config or EstimatorConfig(), prefix="estimator")
         c = self.config
         dt = 1.0 / c.sample_rate_hz
         s_pos, s_rot = c.sigma_pos_mm, math.radians(c.sigma_rot_deg)

@@ -17,8 +17,8 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+from rtctl.configcheck import InRange, Rule, positive, validated
 from rtctl.drivers.spindle import SpindleState
-from rtctl.errors import ConfigError
 
 
 @dataclass(frozen=True, slots=True)
@@ -32,20 +32,19 @@ class InterlockConfig:
     retract_mm: float = 2.0
     retract_speed_mm_s: float = 2.0
 
-    def validate(self) -> None:
-        for key in ("tolerance_frac", "hold_drop_frac", "max_age_s", "retract_mm", "retract_speed_mm_s"):
-            if not getattr(self, key) > 0:
-                raise ConfigError(f"interlock.{key} must be > 0 (got {getattr(self, key)!r})")
-        if self.settle_s < 0:
-            raise ConfigError(f"interlock.settle_s must be >= 0 (got {self.settle_s!r})")
-        if self.hold_drop_frac < self.tolerance_frac:
-            raise ConfigError("interlock.hold_drop_frac must be >= interlock.tolerance_frac")
-        # RSI's POSCORR caps the total correction at about ±5 mm; a retract beyond it is silently cut
-        if self.retract_mm > 4.0:
-            raise ConfigError(f"interlock.retract_mm must be <= 4 mm (POSCORR margin), got {self.retract_mm}")
+    def check(self) -> list[Rule]:
+        return [
+            # Fractions of the setpoint; the hold threshold sits outside the start band (hysteresis).
+            InRange("tolerance_frac", 0, 1, lo_open=True, hi_open=True),
+            InRange("hold_drop_frac", self.tolerance_frac, 1, hi_open=True, lo_key="{sec}tolerance_frac"),
+            InRange("settle_s", 0),
+            *positive("max_age_s", "retract_speed_mm_s"),
+            # RSI's POSCORR caps the total correction at about ±5 mm; a retract beyond it is silently cut
+            InRange("retract_mm", 0, 4.0, lo_open=True),
+        ]
 
     def interlock(self) -> SpindleInterlock:
-        self.validate()
+        validated(self, prefix="interlock")
         return SpindleInterlock(
             self.tolerance_frac, self.settle_s, hold_drop_frac=self.hold_drop_frac, max_age_s=self.max_age_s
         )

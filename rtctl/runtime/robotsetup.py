@@ -38,7 +38,7 @@ def robot_model(cfg: RobotConfig, *, where: str = "config") -> RobotModel | None
     from rtctl.robot.urdf import UrdfError, load_chain, shipped_kr500_urdf
 
     def fail(key: str, msg: str, value: object) -> ConfigError:
-        return ConfigError(f"{where}: key 'robot.{key}': {msg} (got {value!r})")
+        return ConfigError(f"{where}: robot.{key}: {msg} (got {value!r})")
 
     if cfg.model == "kr500":
         xml = shipped_kr500_urdf()

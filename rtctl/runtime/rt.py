@@ -22,7 +22,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Self
 
-from rtctl.errors import ConfigError
+from rtctl.configcheck import InRange, Rule, validated
 
 log = logging.getLogger(__name__)
 
@@ -47,15 +47,12 @@ class RtConfig:
     hold_cpu_awake: bool = True
     cpu_wakeup_latency_us: int = 0
 
-    def validate(self) -> None:
-        if not 1 <= self.priority <= 99:
-            raise ConfigError(f"rt.priority must be 1..99 (got {self.priority})")
-        if not 0 <= self.cpu_wakeup_latency_us <= 1_000_000:
-            raise ConfigError(
-                f"rt.cpu_wakeup_latency_us must be 0..1000000 µs (got {self.cpu_wakeup_latency_us})"
-            )
-        if any(c < 0 for c in self.cpus):
-            raise ConfigError(f"rt.cpus must be CPU numbers >= 0 (got {self.cpus})")
+    def check(self) -> list[Rule]:
+        return [
+            InRange("priority", 1, 99),
+            InRange("cpu_wakeup_latency_us", 0, 1_000_000),
+            InRange("cpus", 0),
+        ]
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,7 +139,7 @@ def freeze_gc() -> RtResult:
 
 def apply(config: RtConfig) -> list[RtResult]:
     """Apply what ``config`` asks for, in the order that makes sense (lock after the allocations)."""
-    config.validate()
+    validated(config, prefix="rt")
     results: list[RtResult] = []
     if config.cpus:
         results.append(set_affinity(config.cpus))

@@ -34,7 +34,8 @@ from typing import Any, Self
 
 import aiomqtt
 
-from rtctl.drivers.link import Backoff, OutageLog, check_backoff
+from rtctl.configcheck import InRange, Require, Rule, backoff, port, positive, validated
+from rtctl.drivers.link import Backoff, OutageLog
 from rtctl.errors import ConfigError
 from rtctl.runtime.mqtt_auth import (
     ALLOWED_COMMANDS,
@@ -86,29 +87,57 @@ class MqttConfig:
     command_timeout_s: float = 2.0
     command_queue: int = 32
 
+    def check(self) -> list[Rule]:
+        """The section's rules (rtctl/configcheck.py); the daemon checks them at start."""
+
+        def topic_part(v: str) -> bool:
+            return bool(v) and not any(c in v for c in "+#\0") and "//" not in v and v.strip("/") == v
+
+        has_password = self.password is not None or self.password_file is not None
+        return [
+            port("port"),
+            *positive("rate_hz", "timeout_s", "command_window_s", "command_timeout_s"),
+            *backoff(self.reconnect_min_s),
+            *(InRange(k, 1) for k in ("alarm_queue", "keepalive_s", "command_max_bytes", "command_queue")),
+            *(
+                Require(k, topic_part(getattr(self, k)), "is not a valid topic part", getattr(self, k))
+                for k in ("topic_prefix", "cell")
+            ),
+            # Neither value is shown: one is a password.
+            Require(
+                "password_file",
+                self.password is None or self.password_file is None,
+                "give {sec}password or {sec}password_file, not both",
+            ),
+            Require(
+                "key_file",
+                (self.cert_file is None) == (self.key_file is None),
+                "goes with {sec}cert_file, and {sec}cert_file with it",
+                self.key_file,
+            ),
+            Require(
+                "commands",
+                not self.commands or (bool(self.username) and has_password),
+                "true requires {sec}username and a password",
+                True,
+            ),
+            Require(
+                "commands",
+                not self.commands or bool(self.command_secret_file),
+                "true requires {sec}command_secret_file",
+                True,
+            ),
+            Require(
+                "command_names",
+                not self.commands or set(self.command_names) <= ALLOWED_COMMANDS,
+                f"not allowed over MQTT: {sorted(set(self.command_names) - ALLOWED_COMMANDS)}",
+                self.command_names,
+            ),
+        ]
+
     def validate(self) -> None:
-        for key in ("rate_hz", "timeout_s", "command_window_s", "command_timeout_s"):
-            if not getattr(self, key) > 0:
-                raise ConfigError(f"mqtt.{key} must be > 0 (got {getattr(self, key)!r})")
-        check_backoff("mqtt", self.reconnect_min_s, self.reconnect_max_s)
-        for key in ("alarm_queue", "keepalive_s", "command_max_bytes", "command_queue"):
-            if getattr(self, key) < 1:
-                raise ConfigError(f"mqtt.{key} must be >= 1 (got {getattr(self, key)!r})")
-        for key in ("topic_prefix", "cell"):
-            v = getattr(self, key)
-            if not v or any(c in v for c in "+#\0") or "//" in v or v.startswith("/") or v.endswith("/"):
-                raise ConfigError(f"mqtt.{key} is not a valid topic part (got {v!r})")
-        if self.password is not None and self.password_file is not None:
-            raise ConfigError("mqtt.password and mqtt.password_file: give one, not both")
-        if (self.cert_file is None) != (self.key_file is None):
-            raise ConfigError("mqtt.cert_file and mqtt.key_file go together")
-        if self.commands:
-            if not self.username or (self.password is None and self.password_file is None):
-                raise ConfigError("mqtt.commands = true requires mqtt.username and a password")
-            if not self.command_secret_file:
-                raise ConfigError("mqtt.commands = true requires mqtt.command_secret_file")
-            if bad := set(self.command_names) - ALLOWED_COMMANDS:
-                raise ConfigError(f"mqtt.command_names: not allowed over MQTT: {sorted(bad)}")
+        """ConfigError naming the key unless every rule holds (a Telemetry built on its own)."""
+        validated(self, prefix="mqtt")
 
     def topic(self, leaf: str) -> str:
         return f"{self.topic_prefix}/{self.cell}/{leaf}"

@@ -14,6 +14,7 @@ from typing import Any
 import pyads
 import pytest
 
+from rtctl.configcheck import validated
 from rtctl.drivers.ads_tracker import SAMPLE_LAYOUT, AdsTracker, AdsTrackerConfig
 from rtctl.drivers.tracker import TrackerStatus
 from rtctl.errors import AdsError, ConfigError, TrackerError
@@ -52,10 +53,10 @@ def test_layout_is_80_bytes_as_documented() -> None:
 
 
 def test_config_rejects_bad_values_naming_the_field() -> None:
-    with pytest.raises(ConfigError, match="ams_net_id"):
-        AdsTrackerConfig(ams_net_id="127.0.0.1")
-    with pytest.raises(ConfigError, match="poll_period_s"):
-        AdsTrackerConfig(poll_period_s=0.0)
+    with pytest.raises(ConfigError, match=r"tracker\.ads\.ams_net_id: must look like .*'127\.0\.0\.1'"):
+        validated(AdsTrackerConfig(ams_net_id="127.0.0.1"), prefix="tracker.ads")
+    with pytest.raises(ConfigError, match=r"tracker\.ads\.poll_period_s: must be > 0 \(got 0\.0\)"):
+        validated(AdsTrackerConfig(poll_period_s=0.0), prefix="tracker.ads")
 
 
 async def test_samples_arrive_from_plc_variables_off_the_loop() -> None:

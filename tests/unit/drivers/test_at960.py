@@ -11,6 +11,7 @@ from typing import Any
 
 import pytest
 
+from rtctl.configcheck import validated
 from rtctl.drivers.at960 import AT960Config, AT960Tracker, parse_sample_line
 from rtctl.drivers.tracker import TrackerStatus
 from rtctl.errors import ConfigError, TrackerError
@@ -103,10 +104,10 @@ def test_status_bits_map_to_tracker_status() -> None:
 
 
 def test_config_rejects_bad_values_naming_the_field() -> None:
-    with pytest.raises(ConfigError, match="port"):
-        AT960Config(port=70000)
-    with pytest.raises(ConfigError, match="connect_timeout_s"):
-        AT960Config(connect_timeout_s=0.0)
+    with pytest.raises(ConfigError, match=r"tracker\.at960\.port: must be in \[1, 65535\] \(got 70000\)"):
+        validated(AT960Config(port=70000), prefix="tracker.at960")
+    with pytest.raises(ConfigError, match=r"tracker\.at960\.connect_timeout_s: must be > 0 \(got 0\.0\)"):
+        validated(AT960Config(connect_timeout_s=0.0), prefix="tracker.at960")
 
 
 # -- stream handling against scripted peers -------------------------------------------------------

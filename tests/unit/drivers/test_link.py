@@ -7,6 +7,7 @@ import logging
 
 import pytest
 
+from rtctl.configcheck import validated
 from rtctl.drivers.ads_tracker import AdsTrackerConfig
 from rtctl.drivers.at960 import AT960Config
 from rtctl.drivers.link import Backoff, OutageLog
@@ -25,9 +26,9 @@ def test_the_backoff_doubles_to_its_cap_and_a_new_outage_starts_again() -> None:
 @pytest.mark.parametrize(
     ("make", "section"),
     [
-        (lambda **kw: AT960Config(**kw), "AT960Config"),
-        (lambda **kw: AdsTrackerConfig(**kw), "AdsTrackerConfig"),
-        (lambda **kw: SpindleConfig(**kw).validate(), "spindle"),
+        (lambda **kw: validated(AT960Config(**kw), prefix="tracker.at960"), "tracker.at960"),
+        (lambda **kw: validated(AdsTrackerConfig(**kw), prefix="tracker.ads"), "tracker.ads"),
+        (lambda **kw: SpindleConfig(**kw).validate(), "spindle.modbus"),
         (lambda **kw: MqttConfig(**kw).validate(), "mqtt"),
     ],
 )
@@ -36,10 +37,10 @@ def test_the_backoff_doubles_to_its_cap_and_a_new_outage_starts_again() -> None:
     [
         (
             {"reconnect_min_s": 2.0, "reconnect_max_s": 1.0},
-            "reconnect_max_s (1.0) is below {s}.reconnect_min_s (2.0)",
+            "{s}.reconnect_max_s: must be >= {s}.reconnect_min_s = 2 (got 1.0)",
         ),
-        ({"reconnect_min_s": 0.0}, "{s}.reconnect_min_s must be a number of seconds > 0 (got 0.0)"),
-        ({"reconnect_max_s": float("nan")}, "{s}.reconnect_max_s must be a number of seconds > 0 (got nan)"),
+        ({"reconnect_min_s": 0.0}, "{s}.reconnect_min_s: must be > 0 (got 0.0)"),
+        ({"reconnect_max_s": float("nan")}, "{s}.reconnect_max_s: must be >= {s}.reconnect_min_s"),
     ],
 )
 def test_every_link_refuses_a_bad_backoff_naming_its_key(make, section: str, kw: dict, says: str) -> None:  # type: ignore[no-untyped-def]

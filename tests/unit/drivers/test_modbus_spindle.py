@@ -150,9 +150,9 @@ async def test_refuses_out_of_range_speed() -> None:
 
 
 def test_config_errors_name_the_key() -> None:
-    with pytest.raises(ConfigError, match=r"spindle\.poll_period_s"):
+    with pytest.raises(ConfigError, match=r"spindle\.modbus\.poll_period_s: must be > 0 \(got 0\.0\)"):
         ModbusSpindle(SpindleConfig(poll_period_s=0.0))
-    with pytest.raises(ConfigError, match=r"spindle\.hr_command"):
+    with pytest.raises(ConfigError, match=r"spindle\.modbus\.hr_setpoint: must differ from .*\.hr_command"):
         SpindleConfig(hr_command=5, hr_setpoint=5).validate()
     with pytest.raises(ConfigError, match="max_rpm"):
         SpindleConfig(max_rpm=100000.0).validate()

@@ -30,7 +30,7 @@ def test_values_are_read(tmp_path: Path) -> None:
     ("text", "needle"),
     [
         ("[rsi]\nmode = 'sideways'\n", "rsi.mode"),
-        ("[rsi]\nlisten_prot = 1\n", "unknown key 'rsi.listen_prot'"),
+        ("[rsi]\nlisten_prot = 1\n", "rsi.listen_prot: unknown key"),
         ("[control]\nkp = 'big'\n", "control.kp"),
         ("[control]\nkp = -1.0\n", "control.kp"),
         ("[limits]\nstep_mm = 0\n", "limits.step_mm"),
@@ -43,7 +43,7 @@ def test_values_are_read(tmp_path: Path) -> None:
         ("[api]\nmode = 660\n", "api.mode"),  # decimal: 0o1224
         ("[rsi]\nprepare_lead_ms = 3.5\n", "rsi.prepare_lead_ms: must be in [0, rsi.cycle_ms - 1 = 3"),
         ("[rsi]\nprepare_lead_ms = -1\n", "rsi.prepare_lead_ms"),
-        ("[rsi]\nwire_spin_us = 2500\n", "rsi.wire_spin_us: must be in [0, rsi.cycle_ms / 2 = 2000"),
+        ("[rsi]\nwire_spin_us = 2500\n", "rsi.wire_spin_us: must be in [0, rsi.cycle_ms / 2 in µs = 2000]"),
         ("[rsi]\nwire_spin_us = -1\n", "rsi.wire_spin_us"),
     ],
 )

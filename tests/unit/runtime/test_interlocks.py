@@ -75,7 +75,9 @@ def test_retract_plan_moves_along_normal_by_distance_at_speed() -> None:
 
 def test_interlock_config_validation() -> None:
     assert isinstance(InterlockConfig().interlock(), SpindleInterlock)
-    with pytest.raises(ConfigError, match=r"interlock\.retract_mm"):
-        InterlockConfig(retract_mm=6.0).validate()
-    with pytest.raises(ConfigError, match="hold_drop_frac"):
-        InterlockConfig(tolerance_frac=0.1, hold_drop_frac=0.05).validate()
+    with pytest.raises(ConfigError, match=r"interlock\.retract_mm: must be in \(0, 4\] \(got 6\.0\)"):
+        InterlockConfig(retract_mm=6.0).interlock()
+    with pytest.raises(
+        ConfigError, match=r"interlock\.hold_drop_frac: must be in \[interlock\.tolerance_frac = 0\.1,"
+    ):
+        InterlockConfig(tolerance_frac=0.1, hold_drop_frac=0.05).interlock()

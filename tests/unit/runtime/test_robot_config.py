@@ -163,7 +163,7 @@ LIMITS_OK = "[[-180, 180], [-130, 20], [-100, 144], [-350, 350], [-120, 120], [-
         ),
         (
             "joint_stiffness_nm_per_rad = [1e6, 1e6, 1e6, 1e6, 0, 1e6]\n",
-            ["robot.joint_stiffness_nm_per_rad", "6 positive"],
+            ["robot.joint_stiffness_nm_per_rad[4]", "must be > 0", "0.0"],
         ),
     ],
 )

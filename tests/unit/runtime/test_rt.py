@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from rtctl.errors import ConfigError
-from rtctl.runtime.rt import RtConfig
+from rtctl.runtime.rt import RtConfig, apply
 
 CHILD = """
 import json, logging, os, sys
@@ -96,7 +96,7 @@ def test_bad_affinity_degrades_instead_of_raising() -> None:
 
 def test_config_validation() -> None:
     with pytest.raises(ConfigError, match=r"rt\.priority"):
-        RtConfig(priority=0).validate()
+        apply(RtConfig(priority=0))
 
 
 def _cpu_latency_now_us() -> int:
@@ -144,5 +144,5 @@ def test_the_cpu_wakeup_limit_can_be_switched_off(tmp_path: Path) -> None:
 
 
 def test_the_cpu_wakeup_limit_is_validated() -> None:
-    with pytest.raises(ConfigError, match=r"rt\.cpu_wakeup_latency_us must be 0\.\.1000000 µs \(got -1\)"):
-        RtConfig(cpu_wakeup_latency_us=-1).validate()
+    with pytest.raises(ConfigError, match=r"rt\.cpu_wakeup_latency_us: must be in \[0, 1000000\] \(got -1\)"):
+        apply(RtConfig(cpu_wakeup_latency_us=-1))

@@ -11,7 +11,7 @@ import pytest
 
 from rtctl.api import ApiServer, call
 from rtctl.errors import ConfigError
-from rtctl.runtime.config import ApiConfig, load_config
+from rtctl.runtime.config import ApiConfig, Config, load_config
 
 TIMEOUT_S = 0.2  # the server's request time limit here; every wait below is bounded by 5 s
 
@@ -93,8 +93,8 @@ async def test_connections_past_the_limit_are_told_busy(
 
 @pytest.mark.parametrize("key", ["max_path_bytes", "max_request_bytes", "request_timeout_s", "max_clients"])
 def test_limits_must_be_positive(key: str) -> None:
-    with pytest.raises(ConfigError, match=rf"api\.{key}: must be > 0"):
-        ApiConfig(**{key: 0})
+    with pytest.raises(ConfigError, match=rf"api\.{key}: must be > 0 \(got 0\)"):
+        Config(api=ApiConfig(**{key: 0})).checked()
 
 
 def test_the_limits_are_read_from_the_config_file(tmp_path: Path) -> None:
@@ -114,5 +114,5 @@ def test_the_limits_are_read_from_the_config_file(tmp_path: Path) -> None:
     )
     assert (cfg.mqtt.command_max_bytes, cfg.mqtt.command_timeout_s, cfg.mqtt.command_queue) == (2048, 1.0, 8)
     f.write_text("[mqtt]\ncommand_queue = 0\n")
-    with pytest.raises(ConfigError, match=r"rtctl\.toml: mqtt\.command_queue must be >= 1"):
+    with pytest.raises(ConfigError, match=r"rtctl\.toml: mqtt\.command_queue: must be >= 1 \(got 0\)"):
         load_config(f)

@@ -29,7 +29,7 @@ import pytest
 
 from rtctl.api import ApiServer, call
 from rtctl.errors import ConfigError
-from rtctl.runtime.config import ApiConfig, load_config
+from rtctl.runtime.config import ApiConfig, Config, load_config
 
 pytestmark = pytest.mark.skipif(os.geteuid() != 0, reason="needs root to run clients as other users")
 
@@ -152,18 +152,18 @@ async def test_socket_is_never_world_accessible_even_for_a_moment(tmp_path: Path
 @pytest.mark.parametrize("mode", [0o666, 0o777, 0o662, 0o604, 0o661])
 def test_a_world_accessible_api_mode_is_refused(mode: int) -> None:
     with pytest.raises(ConfigError, match=f"api.mode: must grant nothing to other users.*{oct(mode)}"):
-        ApiConfig(mode=mode)
+        Config(api=ApiConfig(mode=mode)).checked()
 
 
 @pytest.mark.parametrize("mode", [-1, 0o1660, 0o4660, 660])  # 660: decimal, i.e. 0o1224
 def test_an_api_mode_that_is_not_a_permission_value_is_refused(mode: int) -> None:
     with pytest.raises(ConfigError, match=f"api.mode: not a permission value.*got {mode}"):
-        ApiConfig(mode=mode)
+        Config(api=ApiConfig(mode=mode)).checked()
 
 
 @pytest.mark.parametrize("mode", [0o660, 0o640, 0o600, 0o770])
 def test_owner_and_group_modes_are_accepted(mode: int) -> None:
-    assert ApiConfig(mode=mode).mode == mode
+    assert Config(api=ApiConfig(mode=mode)).checked().api.mode == mode
 
 
 def test_the_config_file_names_the_file_and_the_key(tmp_path: Path) -> None:
