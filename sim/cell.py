@@ -257,7 +257,8 @@ async def run_cell(args: argparse.Namespace, with_tracker: bool = True) -> int:
             handlers.update(attach_cut_physics(robot, world, args))
         ctl = stack.enter_context(ControlServer(handlers, args.control_port))
         # Everything set up so far lives as long as the cell: out of the collector's reach, so a
-        # full collection (measured 13-45 ms with the model loaded) never stalls the robot's clock.
+        # full collection (tens of ms with the model loaded, several 4 ms cycles) never stalls the
+        # robot's clock.
         gc.collect()
         gc.freeze()
         robot.start()

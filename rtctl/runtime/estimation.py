@@ -98,7 +98,7 @@ class PoseEstimator:
         # axis's 2×2 covariance as three lists over the axes (P00 value, P01, P11 rate) and
         # updates them in closed form: the same filter as a 12-state one, a quarter of its cost.
         # Plain float lists, not arrays: this runs for every tracker sample (1 kHz), and numpy's
-        # per-call overhead on six numbers is most of the work (estimator update in BENCHMARKS.md).
+        # per-call overhead on six numbers is most of the work (``rtctl bench estimator`` shows it).
         self._a = [float(v) for v in self.accel_psd]
         self._R = [s_pos**2] * 3 + [s_rot**2] * 3  # measurement variance per axis
         self._P0_vel = [c.sigma_vel0_mm_s**2] * 3 + [math.radians(c.sigma_rate0_deg_s) ** 2] * 3

@@ -147,7 +147,7 @@ class ToolPoseSource:
         """Feed the samples that arrived since the last cycle into the estimator.
 
         Called right after a reply has gone out, when the next robot packet is a cycle away, so
-        the filter's work (~17 µs a sample hot, ``rtctl bench estimator``) never sits between a
+        the filter's work (its cost per sample: ``rtctl bench estimator``) never sits between a
         packet and its answer.  The next cycle's prediction extrapolates from these samples to
         its own time.
         """
