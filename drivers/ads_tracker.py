@@ -60,7 +60,7 @@ class AdsTrackerConfig:
     def check(self) -> list[Rule]:
         """The section's rules (rtctl/configcheck.py); the daemon checks them at start."""
         parts = self.ams_net_id.split(".")
-        net_id_ok = len(parts) == 6 and all(p.isdigit() and int(p) < 256 for p in parts)
+        net_id_ok = len(parts) == 6 and all(p.isascii() and p.isdigit() and int(p) < 256 for p in parts)
         return [
             Require("ams_net_id", net_id_ok, "must look like 5.12.34.56.1.1", self.ams_net_id),
             port("ams_port"),

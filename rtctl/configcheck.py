@@ -142,7 +142,11 @@ def sections(obj: object, prefix: str = "") -> Iterator[tuple[str, Any]]:
 def problems(obj: object, prefix: str = "") -> Iterator[tuple[str, str, object]]:
     """(dotted key, rule, value) of every rule broken in ``obj``'s tree; value may be unshown."""
     for sec, section in sections(obj, prefix):
-        rules: Iterable[Rule] = section.check() if hasattr(section, "check") else ()
+        try:
+            rules: Iterable[Rule] = list(section.check()) if hasattr(section, "check") else ()
+        except (TypeError, ValueError) as exc:  # a section built in code with a value of the wrong type
+            yield sec.rstrip(".") or "<top>", f"cannot be checked: {exc}", _UNSHOWN
+            continue
         for r in rules:
             if isinstance(r, InRange):
                 for key, v in r.broken(getattr(section, r.key)):

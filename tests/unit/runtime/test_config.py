@@ -45,6 +45,11 @@ def test_values_are_read(tmp_path: Path) -> None:
         ("[rsi]\nprepare_lead_ms = -1\n", "rsi.prepare_lead_ms"),
         ("[rsi]\nwire_spin_us = 2500\n", "rsi.wire_spin_us: must be in [0, rsi.cycle_ms / 2 in µs = 2000]"),
         ("[rsi]\nwire_spin_us = -1\n", "rsi.wire_spin_us"),
+        (
+            "[tracker.ads]\nams_net_id = '².1.1.1.1.1'\n",
+            "tracker.ads.ams_net_id: must look like",
+        ),  # int('²') fails
+        ("[mqtt]\npassword = 'pw'\npassword_file = '/p'\n", "mqtt.password_file: give mqtt.password or"),
     ],
 )
 def test_bad_config_names_the_key(tmp_path: Path, text: str, needle: str) -> None:
