@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass
 from types import TracebackType
 from typing import Any, ClassVar, Self
 
-from rtctl.errors import ConfigError, DeviceError
+from rtctl.errors import DeviceError
 from rtctl.tasks import cancel_and_wait
 
 
@@ -51,24 +51,6 @@ class Backoff:
 
     def reset(self) -> None:
         self._next_s = self.min_s
-
-
-def check_backoff(section: str, min_s: object, max_s: object) -> None:
-    """A :class:`ConfigError` naming the key unless 0 < ``reconnect_min_s`` <= ``reconnect_max_s``.
-
-    >>> check_backoff("mqtt", 0.5, 0.1)
-    Traceback (most recent call last):
-    ...
-    rtctl.errors.ConfigError: mqtt.reconnect_max_s (0.1) is below mqtt.reconnect_min_s (0.5)
-    """
-    for key, v in (("reconnect_min_s", min_s), ("reconnect_max_s", max_s)):
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
-            raise ConfigError(f"{section}.{key} must be a number of seconds > 0 (got {v!r})")
-    assert isinstance(min_s, int | float) and isinstance(max_s, int | float)
-    if max_s < min_s:
-        raise ConfigError(
-            f"{section}.reconnect_max_s ({max_s!r}) is below {section}.reconnect_min_s ({min_s!r})"
-        )
 
 
 class LogThrottle:
