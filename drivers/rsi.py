@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import Protocol, Self
 
+from rtctl.drivers.link import LogThrottle
 from rtctl.drivers.rsi_protocol import (
     CART,
     JOINT,
@@ -123,8 +124,9 @@ class RsiLink:
         self.on_reply = on_reply  # (ipoc, t_rx_ns, t_tx_ns), e.g. to stamp the recording
         self.counters = LinkCounters()
         self._transport: asyncio.DatagramTransport | None = None
-        self._last_log_s: dict[str, float] = {}
-        self.log_clock: Callable[[], float] = time.monotonic  # paces the warnings; tests inject one
+        # A flood of bad packets must not turn into a flood of log lines in the cycle, nor one
+        # kind hide another: at most one line a second per kind (its clock: tests inject one).
+        self.throttle = LogThrottle(log)
         self.cycle_ms = cycle_ms
         # The reply path's liveness check (drivers/rsi_watch.py): on_stall hears of a stall once
         # the loop runs again.  watch=False only for tests that stall their own loop on purpose.
@@ -143,13 +145,8 @@ class RsiLink:
             raise RobotLinkError("the RSI socket is not bound (use the link inside `async with`)")
         return int(self._transport.get_extra_info("sockname")[1])
 
-    def _warn(self, kind: str, msg: str, *args: object) -> None:
-        # Rate-limited per kind, at most one line a second each: a flood of bad packets must not
-        # turn into a flood of log lines in the cycle, nor one kind hide another.
-        now = self.log_clock()
-        if now - self._last_log_s.get(kind, -1e9) > 1.0:
-            self._last_log_s[kind] = now
-            log.warning(msg + " (counters: %s)", *args, self.counters)
+    def _warn(self, msg: str, *args: object) -> None:
+        self.throttle.warning(msg + " (counters: %s)", *args, self.counters)
 
     def _on_datagram(self, data: bytes, addr: tuple[str | object, ...], t_rx: int | None = None) -> None:
         if t_rx is None:
@@ -158,7 +155,7 @@ class RsiLink:
         c = self.counters
         if addr[0] != self.robot_address:
             c.foreign += 1
-            self._warn("foreign", "ignored datagram from %s (not the robot %s)", addr[0], self.robot_address)
+            self._warn("ignored datagram from %s (not the robot %s)", addr[0], self.robot_address)
             return
         c.received += 1
         pkt: RobotPacket | None = None
@@ -177,9 +174,9 @@ class RsiLink:
             ipoc = extract_ipoc(data)
             if ipoc is None:
                 c.no_ipoc += 1
-                self._warn("no_ipoc", "RSI datagram without a readable IPOC not answered: %s%s", what, exc)
+                self._warn("RSI datagram without a readable IPOC not answered: %s%s", what, exc)
                 return
-            self._warn("malformed", "malformed RSI packet answered with hold: %s%s", what, exc)
+            self._warn("malformed RSI packet answered with hold: %s%s", what, exc)
             self._send(self.builder.build(ipoc, self.replies.hold()), addr, ipoc, t_rx)
             return
         delay: int | None

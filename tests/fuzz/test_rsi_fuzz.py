@@ -325,7 +325,7 @@ def test_a_foreign_flood_is_counted_and_never_answered(caplog: pytest.LogCapture
     link, _ctl, tr, _, _timer = running_link()
     n0 = len(tr.sent)
     now_s = [0.0]
-    link.log_clock = lambda: now_s[0]
+    link.throttle.clock = lambda: now_s[0]
     for i in range(5000):  # 5000 datagrams in 2.5 s of the link's clock
         link._on_datagram(rob(2000 + 4 * i), (f"10.0.{i % 250}.{i % 7}", 49152))
         now_s[0] += 0.0005

@@ -140,7 +140,7 @@ async def test_a_flood_without_ipoc_logs_one_line_a_second(
     link: RsiLink, caplog: pytest.LogCaptureFixture
 ) -> None:
     now_s = [100.0]
-    link.log_clock = lambda: now_s[0]
+    link.throttle.clock = lambda: now_s[0]
     for _ in range(200):  # 200 within 0.2 s of the link's clock: one line
         link._on_datagram(b"garbage", ("127.0.0.1", 50000))
         now_s[0] += 0.001
