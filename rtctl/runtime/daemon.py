@@ -12,7 +12,6 @@ RSI on a new robot comes before any tracker is set up.
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import functools
 import logging
 import os
@@ -27,7 +26,6 @@ from typing import Any, TypeVar
 
 from rtctl.api import ApiServer, default_socket_path
 from rtctl.drivers.rsi import RsiLink, builder_for
-from rtctl.drivers.rsi_watch import WatchCounters
 from rtctl.drivers.spindle import Spindle
 from rtctl.drivers.tracker import Tracker
 from rtctl.errors import DeviceError, PathFileError, RtctlError, SafetyError
@@ -36,12 +34,13 @@ from rtctl.pathread import allowed_dirs, read_path_file
 from rtctl.runtime.config import Config
 from rtctl.runtime.control import Controller
 from rtctl.runtime.devices import make_spindle, make_tracker
-from rtctl.runtime.prepared import ReplyPreparer, reply_counts
+from rtctl.runtime.prepared import ReplyPreparer
 from rtctl.runtime.recorder import Recorder
 from rtctl.runtime.rt import CpuWakeupHold, background_thread
 from rtctl.runtime.rt import apply as apply_rt
 from rtctl.runtime.safety import State
 from rtctl.runtime.sdnotify import Notifier, Watchdog
+from rtctl.runtime.status import daemon_status
 from rtctl.runtime.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
@@ -164,12 +163,6 @@ class Daemon:
             self._background, functools.partial(fn, *args)
         )
 
-    def _start_blocker_text(self) -> str | None:
-        ctl = self.controller
-        assert ctl is not None
-        blocker = ctl.start_blocker() if ctl.state is State.ARMED else None
-        return None if blocker is None else blocker.text
-
     async def check_path(self) -> None:
         """Reachability, joint limits and singularities of the loaded path, off the event loop.
 
@@ -195,83 +188,13 @@ class Daemon:
         )
 
     def status(self) -> dict[str, Any]:
-        ctl, link = self.controller, self.link
-        assert ctl is not None and link is not None
-        now = time.monotonic()
-        return {
-            "state": ctl.state.value,
-            "phase": ctl.phase.value,
-            "progress": round(ctl.progress, 4),
-            "path": ctl.path.source if ctl.path else None,
-            "robot_connected": ctl.robot_connected(now),  # and its RSI session steady
-            "cycles": ctl.stats.cycles,
-            "robot_late_count": ctl.rsi.last_delay,
-            "rsi_restarts": ctl.rsi.restarts,  # robot RSI_ON calls after its first session
-            # How the replies were made: prepared before their packet, or computed on arrival
-            # and why (rtctl/runtime/prepared.py).
-            "replies": reply_counts(self.preparer.counts if self.preparer else None, ctl.stats.cycles),
-            # The reply path's liveness check (drivers/rsi_watch.py): how often the event loop
-            # stalled with a packet waiting, and the packets the watch answered "stay still".
-            "reply_watch": dataclasses.asdict(link.watch.counters if link.watch else WatchCounters()),
-            "error_mm": None if ctl.stats.err_norm_mm != ctl.stats.err_norm_mm else ctl.stats.err_norm_mm,
-            "correction_total": [round(float(v), 4) for v in ctl.total],
-            "last_processing_us": link.counters.last_reply_ns / 1000.0,
-            "max_processing_us": link.counters.max_reply_ns / 1000.0,
-            "link": {
-                **{
-                    k: getattr(link.counters, k)
-                    for k in (
-                        "received",
-                        "replied",
-                        "foreign",
-                        "malformed",
-                        "no_ipoc",
-                        "oversized",
-                        "handler_errors",
-                    )
-                },
-            },
-            "tracker": self._tracker_status(now),
-            "alarms": [{"code": a.code, "message": a.message, "acked": a.acked} for a in ctl.alarms[-10:]],
-            "recording": str(self.recorder.file) if self.recorder else None,
-            "start_blocker": self._start_blocker_text(),
-            "spindle": self._spindle_status(),
-            "telemetry": None
-            if self.telemetry is None
-            else {**self.telemetry.link_status(), "dropped": self.telemetry.counters.dropped},
-        }
-
-    def _tracker_status(self, now: float) -> dict[str, Any] | None:
-        """None: no tracker and feedback on (a start is refused); ``used`` False: feedback off."""
-        ctl = self.controller
-        assert ctl is not None
-        tr, unused = ctl.tracker, self.tracker_unused
-        out: dict[str, Any] = {"used": unused is None}
-        if unused is not None:
-            out["not_used"] = unused
-        if tr is None:
-            return None if unused is None else out | {"connected": False}
-        sample = tr.latest()
-        return out | {
-            **tr.link_status(),  # connected, reconnects, outages, last_error: as for every link
-            "status": int(sample.status) if sample else None,
-            "age_ms": round(ctl.pose_source.age_ms(sample, now), 2) if sample else None,
-            "samples": tr.counters.samples,
-            "malformed": tr.counters.malformed,
-        }
-
-    def _spindle_status(self) -> dict[str, Any] | None:
-        if self.spindle is None:
-            return None
-        s = self.spindle.state()
-        return {
-            **self.spindle.link_status(),
-            "speed_rpm": s.speed_rpm if s else None,
-            "setpoint_rpm": s.setpoint_rpm if s else None,
-            "running": s.running if s else None,
-            "fault": s.fault if s else None,
-            "fault_code": s.fault_code if s else None,
-        }
+        """The control API's and MQTT's ``status`` (rtctl/runtime/status.py)."""
+        ctl, link, prep = self.controller, self.link, self.preparer
+        if ctl is None or link is None or prep is None:
+            raise RtctlError("the daemon is not running yet: no status")
+        return daemon_status(
+            ctl, link, prep, self.recorder, self.spindle, self.telemetry, self.tracker_unused
+        )
 
     # ----- supervisor: everything that must not sit in the cycle -----
     async def _supervise(self) -> None:
