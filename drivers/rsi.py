@@ -64,6 +64,10 @@ class Replies(Protocol):
         """The reply values that keep the robot still (a malformed packet's, a failed cycle's)."""
         ...
 
+    def stop(self) -> bool:
+        """Stop 1 in the reply: the path is done and RSI_MOVECORR() may return on the robot."""
+        ...
+
     def after_reply(self) -> None:
         """The reply is out: deferred work (the estimator's updates, the next preparation)."""
         ...
@@ -208,7 +212,7 @@ class RsiLink:
             c.handler_errors += 1
             log.exception("control cycle failed; answering with hold")
             corr = replies.hold()
-        self._send(self.builder.build(ipoc, corr), addr, ipoc, t_rx)
+        self._send(self.builder.build(ipoc, corr, replies.stop()), addr, ipoc, t_rx)
 
     def _send(self, reply: bytes, addr: tuple[str | object, ...], ipoc: int, t_rx: int) -> None:
         self._sendto(reply, addr)

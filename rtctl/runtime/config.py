@@ -49,6 +49,9 @@ class RsiConfig:
     cartesian_element: str = "RKorr"
     joint_element: str = "AK"
     with_stop: bool = False  # send <Stop> (robot-side stop request) with every reply
+    # With with_stop: Stop 1 once the path has been done this long (the robot has settled on its
+    # last increment), and RSI_MOVECORR() returns on the robot (krl/README.md, "Ending the motion").
+    stop_settle_ms: float = 200.0
     digital_out: str | None = None  # name of a digital-output element, if the config has one
     max_datagram_bytes: int = 2048
     # Each reply is computed this long before its packet is due and sent the moment the packet
@@ -61,6 +64,7 @@ class RsiConfig:
             InRange("max_datagram_bytes", 1, 65507),  # a UDP datagram's largest payload (IPv4)
             # The timer is set 1 ms before the lead (rtctl/runtime/prepared.py): both must fit in a cycle.
             InRange("prepare_lead_ms", 0, self.cycle_ms - 1, hi_open=True, hi_key="{sec}cycle_ms - 1"),
+            InRange("stop_settle_ms", 0, 10_000),
         ]
 
 

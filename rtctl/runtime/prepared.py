@@ -40,6 +40,7 @@ from collections.abc import Callable
 from rtctl.drivers.rsi_protocol import ReplyBuilder, RobotPacket
 from rtctl.errors import RobotLinkError
 from rtctl.runtime.control import Controller, Prepared
+from rtctl.runtime.safety import State
 
 log = logging.getLogger(__name__)
 
@@ -97,6 +98,9 @@ class ReplyPreparer:
         self._kind = "first"  # why this packet's reply is computed on arrival (compute())
         self._pending: Prepared | None = None  # taken, to be committed once sent
         self._redo: asyncio.TimerHandle | None = None  # the preparation again after a drop (dropped())
+        # Replies since the path was done: Stop 1 once they span rsi.stop_settle_ms (stop()).
+        self._stop_after = max(1, round(ctl.cfg.rsi.stop_settle_ms / ctl.cfg.rsi.cycle_ms))
+        self._done_replies = 0
 
     # ----- the link's side (drivers/rsi.py, Replies) -----
 
@@ -155,12 +159,19 @@ class ReplyPreparer:
         """The fallback: this packet's reply computed on its arrival (the link's handler)."""
         return self.ctl.cycle(pkt, t_rx_ns, reply=self._kind)
 
+    def stop(self) -> bool:
+        """Stop 1 in the reply (RSI_MOVECORR returns on the robot): the path has been done for
+        ``rsi.stop_settle_ms``.  Only DONE ends the robot's motion: a hold or a fault keeps the
+        robot in RSI, held still, for the operator to resume or abort."""
+        return self._done_replies >= self._stop_after
+
     def hold(self) -> tuple[float, ...]:
         """The reply values that keep the robot still (a malformed packet's answer)."""
         return self.ctl.hold_correction()
 
     def after_reply(self) -> None:
         """The reply is out: deferred work, then the timer for the next preparation."""
+        self._done_replies = self._done_replies + 1 if self.ctl.state is State.DONE else 0
         self.ctl.after_reply()
         self._schedule()
 
@@ -236,4 +247,4 @@ class ReplyPreparer:
             self._not_prepared = p
             return
         self._prepared = p
-        self._reply = self.builder.build(ipoc, p.out)
+        self._reply = self.builder.build(ipoc, p.out, self.stop())

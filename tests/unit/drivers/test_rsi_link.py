@@ -35,6 +35,9 @@ class OnArrival:
     def hold(self) -> tuple[float, ...]:
         return (0.0,) * 6
 
+    def stop(self) -> bool:
+        return False
+
     def after_reply(self) -> None:
         pass
 

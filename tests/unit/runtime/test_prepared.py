@@ -394,3 +394,27 @@ def test_a_packet_before_the_preparation_again_is_computed_on_arrival_and_the_ne
     assert rig.kinds[-1] == "changed" and same(r, d)
     r, d = rig.step()  # the preparation again finds its packet answered; this one is prepared
     assert rig.kinds[-1] == "prepared" and same(r, d)
+
+
+def test_stop_is_said_once_the_path_has_been_done_for_the_settle_time_and_not_before() -> None:
+    """Stop 1 (RSI_MOVECORR returns on the robot) only after DONE has lasted rsi.stop_settle_ms
+    (200 ms: 50 replies), and in the prepared reply's bytes too."""
+    rig = Rig()
+    rig.into_the_cut()
+    states: list[State] = []
+    stops: list[bool] = []
+    for _ in range(20000):
+        rig.step()
+        states.append(rig.dut.ctl.state)
+        stops.append(rig.prep.stop())
+        if stops[-1]:
+            break
+    done_at, first_stop = states.index(State.DONE), stops.index(True)
+    assert not any(stops[:first_stop]) and all(s is State.DONE for s in states[done_at:])
+    assert first_stop - done_at == 50 - 1  # the 50th reply since DONE is the first with Stop 1
+    rig.prep.builder = builder_for("ImFree", "cartesian", "RKorr", "AK", True, None)
+    rig.prep.prepare_now()  # the next packet's reply, prepared: it carries the Stop
+    assert b"<Stop>1</Stop>" in rig.prep._reply
+    rig.dut.ctl.command("arm")  # a new run: no Stop until that one is done
+    rig.prep.after_reply()
+    assert not rig.prep.stop()
