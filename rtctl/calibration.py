@@ -26,6 +26,7 @@ Input files are CSV (see :func:`read_pairs_csv` for the columns); the result is 
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from collections.abc import Mapping, Sequence
@@ -349,7 +350,7 @@ def _bracket_depth(line: str) -> int:
     return code.count("[") - code.count("]")
 
 
-def write_frames_section(path: str, values: Mapping[str, ArrayLike], *, comment: str = "") -> None:
+def write_frames_section(path: str, values: Mapping[str, ArrayLike | str], *, comment: str = "") -> None:
     """Set keys (e.g. ``T_base_tracker``) in the ``[frames]`` section of a TOML file, in place.
 
     A plain text edit: other sections, keys and comments are kept byte for byte; an existing key
@@ -366,7 +367,10 @@ def write_frames_section(path: str, values: Mapping[str, ArrayLike], *, comment:
     except OSError as exc:
         raise CalibrationError(f"cannot read config: {exc.strerror}", source=path) from exc
     suffix = f"  # {comment}" if comment else ""
-    new = {k: f"{k} = {format_pose(v)}{suffix}" for k, v in values.items()}
+    new = {
+        k: f"{k} = {json.dumps(v) if isinstance(v, str) else format_pose(v)}{suffix}"
+        for k, v in values.items()
+    }
     start = next((i for i, ln in enumerate(lines) if _section(ln) == "frames"), None)
     if start is None:
         lines += ([""] if lines and lines[-1].strip() else []) + ["[frames]", *new.values()]

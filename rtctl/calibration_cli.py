@@ -86,8 +86,7 @@ def run(args: argparse.Namespace) -> int:
         print("dry run: config not written")
         return 0
     stamp = dt.datetime.now().astimezone().isoformat(timespec="seconds")
-    write_frames_section(
-        args.config, poses, comment=f"rtctl calibrate {stamp}: {len(rows)} rows, rms {rms:.4f} mm"
-    )
+    by = f"rtctl calibrate {stamp}: {args.pairs}, {len(rows)} rows, rms {rms:.4f} mm"
+    write_frames_section(args.config, {**poses, "calibrated_by": by}, comment=by)
     print(f"wrote [frames] {', '.join(poses)} to {args.config}")
     return 0

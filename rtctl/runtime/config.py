@@ -131,6 +131,15 @@ class FramesConfig:
 
     T_base_tracker: Pose6 = IDENTITY  # tracker frame expressed in the robot base frame
     T_tool_probe: Pose6 = IDENTITY  # probe (T-Mac) frame expressed in the tool (TCP) frame
+    # Who set these frames ("rtctl calibrate …" writes it); "": the uncalibrated defaults, and a
+    # start with tracker feedback is refused (rtctl/runtime/frames_check.py).
+    calibrated_by: str = ""
+    # At start, the tracker's tool pose and the robot's own may differ this much (mm) at most:
+    # more means wrong frames, a wrong tool or the wrong target, and the PID would chase it.
+    max_pose_disagreement_mm: float = 5.0
+
+    def check(self) -> list[Rule]:
+        return [InRange("max_pose_disagreement_mm", 0.1, 100.0)]
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,7 @@ from rtctl.pathread import allowed_dirs, read_path_file
 from rtctl.runtime.config import Config
 from rtctl.runtime.control import Controller
 from rtctl.runtime.devices import make_spindle, make_tracker
+from rtctl.runtime.frames_check import frames_blockers
 from rtctl.runtime.prepared import ReplyPreparer
 from rtctl.runtime.recorder import Recorder
 from rtctl.runtime.rt import CpuWakeupHold, background_thread
@@ -332,7 +333,8 @@ class Daemon:
         return 0
 
     def _install_checks(self, ctl: Controller) -> None:
-        """Start preconditions and mid-cut hold checks from the recorder and the spindle."""
+        """Start preconditions and mid-cut hold checks: the frames, the recorder and the spindle."""
+        ctl.preconditions.extend(frames_blockers(self.cfg, ctl))
         if self.recorder is not None:
             rec = self.recorder
             ctl.preconditions.append(lambda: rec.error)  # no cut we cannot record

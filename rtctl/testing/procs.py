@@ -21,6 +21,8 @@ from typing import Any, Self
 
 from rtctl.sim.control import request
 
+TWIN_FRAMES = "the twin (rtctl sim cell): its tracker frame is the base frame, its probe the tool"
+
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
     with socket.socket(socket.AF_INET, kind) as s:
@@ -180,6 +182,9 @@ class DaemonProcess(_Proc):
             "rsi": {"listen_port": rsi_port},
             "recorder": {"directory": str(self.recordings)},
             "tracker": {"backend": "none" if not tracker_port else tracker_kind},
+            # The twin's tracker measures in the robot's base frame and its probe is the tool: the
+            # identity frames are the twin's true ones, said so (rtctl/runtime/frames_check.py).
+            "frames": {"calibrated_by": TWIN_FRAMES},
         }
         if tracker_port and tracker_kind == "at960":
             sections["tracker.at960"] = {"port": tracker_port}
