@@ -33,50 +33,56 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TextIO
+from typing import NamedTuple, TextIO
 
 import numpy as np
 
 from rtctl.errors import InputError
 
 FORMAT_LINE = "# rtctl recording v1"
-RECORD_FIELDS = (
-    "ipoc",
-    "t_rx_ns",
-    "t_tx_ns",
-    "state",
-    "phase",
-    "robot_delay",
-    "sp_x",
-    "sp_y",
-    "sp_z",
-    "sp_a",
-    "sp_b",
-    "sp_c",
-    "m_x",
-    "m_y",
-    "m_z",
-    "m_a",
-    "m_b",
-    "m_c",
-    "e_x",
-    "e_y",
-    "e_z",
-    "e_a",
-    "e_b",
-    "e_c",
-    "corr_x",
-    "corr_y",
-    "corr_z",
-    "corr_a",
-    "corr_b",
-    "corr_c",
-    "tracker_status",
-    "tracker_age_us",
-    "tracker_seq",
-    "est_rejected",
-    "reply",
-)
+
+
+class CycleRow(NamedTuple):
+    """One cycle's row: the recording's columns, in this order (the header is these names)."""
+
+    ipoc: int
+    t_rx_ns: int
+    t_tx_ns: int  # 0 until the link stamps the send (Recorder.stamp_tx)
+    state: str
+    phase: str
+    robot_delay: int
+    sp_x: float
+    sp_y: float
+    sp_z: float
+    sp_a: float
+    sp_b: float
+    sp_c: float
+    m_x: float
+    m_y: float
+    m_z: float
+    m_a: float
+    m_b: float
+    m_c: float
+    e_x: float
+    e_y: float
+    e_z: float
+    e_a: float
+    e_b: float
+    e_c: float
+    corr_x: float
+    corr_y: float
+    corr_z: float
+    corr_a: float
+    corr_b: float
+    corr_c: float
+    tracker_status: int
+    tracker_age_us: int
+    tracker_seq: int
+    est_rejected: int
+    reply: str
+
+
+RECORD_FIELDS: tuple[str, ...] = CycleRow._fields
 TEXT_FIELDS = ("state", "phase", "reply")
 # What every reader needs; the rest are read by name where they exist ("reply" came later).
 REQUIRED_FIELDS = ("ipoc", "t_rx_ns", "t_tx_ns", "state", "phase")

@@ -14,18 +14,54 @@ error of a 1 mm step falls below 0.01 mm in about 0.6 s at 4 ms.  Ki is in 1/(s�
 s/cycle.  Anti-windup: the integral is clamped, and it is not integrated in a cycle whose output
 saturated in the direction of the error (conditional integration).
 
->>> pid = AxisPid(kp=0.05, ki=0.3, kd=0.0, dt_s=0.004, output_limit=1.0, integral_limit=1.0)
->>> round(pid.step(1.0), 6)   # 0.05·1 + 0.3·(1·0.004)
-0.0512
+The controller's six axes are a value (:class:`PidState`) stepped by a pure function
+(:func:`pose_pid_step`): a reply computed and then not sent leaves nothing behind.
+
+>>> gains = PoseGains(0.05, 0.3, 0.0, 0.004, 1.0, 1.0, 1.0, 1.0)
+>>> state, u = pose_pid_step(gains, PID_ZERO, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+>>> round(u[0], 6), state.integral[0]   # 0.05·1 + 0.3·(1·0.004)
+(0.0512, 0.004)
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
+
+
+def axis_step(
+    kp: float,
+    ki: float,
+    kd: float,
+    dt_s: float,
+    output_limit: float,
+    integral_limit: float,
+    integral: float,
+    prev_error: float | None,
+    error: float,
+) -> tuple[float, float, bool]:
+    """One axis, one cycle: (increment, new integral, saturated) for ``error`` (setpoint − measured).
+
+    >>> axis_step(0.5, 0.0, 0.0, 0.004, 0.05, 1.0, 0.0, None, 10.0)   # clamped to the limit
+    (0.05, 0.0, True)
+    """
+    d = 0.0 if prev_error is None else (error - prev_error) / dt_s
+    new_i = integral + error * dt_s
+    new_i = max(-integral_limit, min(integral_limit, new_i))
+    u = kp * error + ki * new_i + kd * d
+    if u > output_limit or u < -output_limit:
+        u = output_limit if u > 0 else -output_limit
+        # Conditional integration: don't wind up while the output is pinned in this direction.
+        if (new_i > integral) == (u > 0):
+            new_i = integral
+        return u, new_i, True
+    return u, new_i, False
 
 
 @dataclass
 class AxisPid:
+    """One axis with its state kept here (docs/control_step.py's step response, the tests)."""
+
     kp: float
     ki: float
     kd: float
@@ -38,66 +74,62 @@ class AxisPid:
 
     def step(self, error: float) -> float:
         """One cycle: the increment to apply for ``error`` (setpoint − measured)."""
-        d = 0.0 if self.prev_error is None else (error - self.prev_error) / self.dt_s
+        u, self.integral, self.saturated = axis_step(
+            self.kp,
+            self.ki,
+            self.kd,
+            self.dt_s,
+            self.output_limit,
+            self.integral_limit,
+            self.integral,
+            self.prev_error,
+            error,
+        )
         self.prev_error = error
-        integral = self.integral + error * self.dt_s
-        integral = max(-self.integral_limit, min(self.integral_limit, integral))
-        u = self.kp * error + self.ki * integral + self.kd * d
-        lim = self.output_limit
-        if u > lim or u < -lim:
-            self.saturated = True
-            u = lim if u > 0 else -lim
-            # Conditional integration: don't wind up while the output is pinned in this direction.
-            if (integral > self.integral) == (u > 0):
-                integral = self.integral
-        else:
-            self.saturated = False
-        self.integral = integral
         return u
 
-    def reset(self) -> None:
-        self.integral = 0.0
-        self.prev_error = None
-        self.saturated = False
+
+class PoseGains(NamedTuple):
+    """The six axes' gains and limits: x, y, z in mm and a, b, c in degrees."""
+
+    kp: float
+    ki: float
+    kd: float
+    dt_s: float
+    step_limit_mm: float
+    step_limit_deg: float
+    integral_limit_mm_s: float
+    integral_limit_deg_s: float
 
 
-class PosePid:
-    """Six independent axis PIDs: x, y, z in mm and a, b, c in degrees."""
+class PidState(NamedTuple):
+    """The six integrators (mm·s, deg·s) and last errors (None: no error seen since a reset)."""
 
-    def __init__(
-        self,
-        kp: float,
-        ki: float,
-        kd: float,
-        dt_s: float,
-        step_limit_mm: float,
-        step_limit_deg: float,
-        integral_limit_mm_s: float,
-        integral_limit_deg_s: float,
-    ) -> None:
-        self.axes = [
-            AxisPid(
-                kp,
-                ki,
-                kd,
-                dt_s,
-                step_limit_mm if i < 3 else step_limit_deg,
-                integral_limit_mm_s if i < 3 else integral_limit_deg_s,
-            )
-            for i in range(6)
-        ]
+    integral: tuple[float, ...]
+    prev_error: tuple[float, ...] | None
 
-    def step(self, error: list[float]) -> list[float]:
-        return [ax.step(e) for ax, e in zip(self.axes, error)]
 
-    def reset(self) -> None:
-        for ax in self.axes:
-            ax.reset()
+PID_ZERO = PidState((0.0,) * 6, None)  # after a reset: the integrators empty, no last error
 
-    def save(self) -> tuple[tuple[float, float | None, bool], ...]:
-        """The integrators and last errors, for a prepared reply that may not be sent."""
-        return tuple((ax.integral, ax.prev_error, ax.saturated) for ax in self.axes)
 
-    def restore(self, saved: tuple[tuple[float, float | None, bool], ...]) -> None:
-        for ax, (integral, prev, sat) in zip(self.axes, saved, strict=True):
-            ax.integral, ax.prev_error, ax.saturated = integral, prev, sat
+def pose_pid_step(g: PoseGains, s: PidState, error: list[float]) -> tuple[PidState, list[float]]:
+    """Six independent axis PIDs, one cycle: the new state and the six increments."""
+    prev = s.prev_error
+    us: list[float] = []
+    integrals: list[float] = []
+    for k in range(6):
+        lin = k < 3
+        u, i, _ = axis_step(
+            g.kp,
+            g.ki,
+            g.kd,
+            g.dt_s,
+            g.step_limit_mm if lin else g.step_limit_deg,
+            g.integral_limit_mm_s if lin else g.integral_limit_deg_s,
+            s.integral[k],
+            None if prev is None else prev[k],
+            error[k],
+        )
+        us.append(u)
+        integrals.append(i)
+    return PidState(tuple(integrals), tuple(error)), us

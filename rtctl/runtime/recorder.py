@@ -1,11 +1,11 @@
 """Cycle recorder: every cycle to a CSV file, written off the event loop, nothing dropped.
 
-The control cycle appends one tuple (O(1), no I/O); when the reply has gone out the RSI link
-stamps its send time and the record is queued.  A writer thread formats and writes the queue
-every ``flush_interval_s`` and flushes the file, so a kill loses at most that interval and the
-file is always whole lines (a torn last line is skipped by the reader).  If the disk fails, the
-error is kept in :attr:`error` and the daemon holds the robot: a cut without a recording is not
-a cut we can vouch for.
+The control cycle appends one row (:class:`rtctl.recording.CycleRow`; O(1), no I/O); when the
+reply has gone out the RSI link stamps its send time and the row is queued.  A writer thread
+formats and writes the queue every ``flush_interval_s`` and flushes the file, so a kill loses at
+most that interval and the file is always whole lines (a torn last line is skipped by the
+reader).  If the disk fails, the error is kept in :attr:`error` and the daemon holds the robot:
+a cut without a recording is not a cut we can vouch for.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from types import TracebackType
 from typing import Self
 
 from rtctl.errors import DeviceError
-from rtctl.recording import HEADER, format_value
+from rtctl.recording import HEADER, CycleRow, format_value
 
 log = logging.getLogger(__name__)
 
@@ -31,8 +31,8 @@ class Recorder:
         self.flush_interval_s = flush_interval_s
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.file = self.directory / (name or f"rtctl-{stamp}-{os.getpid()}.csv")
-        self._queue: collections.deque[list[object]] = collections.deque()
-        self._pending: list[object] | None = None
+        self._queue: collections.deque[CycleRow] = collections.deque()
+        self._pending: CycleRow | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.written = 0
@@ -41,19 +41,18 @@ class Recorder:
         self.error: str | None = None
 
     # --- called from the control cycle (event-loop thread) ---
-    def append(self, record: tuple[object, ...]) -> None:
+    def append(self, row: CycleRow) -> None:
         if self._pending is not None:  # a cycle whose reply was never stamped: keep it anyway
             self._push(self._pending)
-        self._pending = list(record)
+        self._pending = row
 
     def stamp_tx(self, ipoc: int, _t_rx_ns: int, t_tx_ns: int) -> None:
         p = self._pending
-        if p is not None and p[0] == ipoc:
-            p[2] = t_tx_ns
-            self._push(p)
+        if p is not None and p.ipoc == ipoc:
+            self._push(p._replace(t_tx_ns=t_tx_ns))
             self._pending = None
 
-    def _push(self, rec: list[object]) -> None:
+    def _push(self, rec: CycleRow) -> None:
         if self.error is not None:
             # The writer has stopped (disk full, I/O error): nobody will ever take this row, and
             # queueing it anyway grows the daemon by ~1 kB a cycle for as long as it holds.

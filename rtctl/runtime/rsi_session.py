@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 from collections import deque
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -22,6 +23,8 @@ from rtctl.drivers.rsi_protocol import RobotPacket
 from rtctl.runtime.safety import Blocker, Refusal
 
 log = logging.getLogger(__name__)
+
+Vec6 = np.ndarray | Sequence[float]  # six floats: a tuple from the cycle, or an array
 
 # A packet more than this far from the last IPOC (or going backwards) means RSI was restarted.
 RSI_RESTART_GAP_MS = 1000
@@ -50,7 +53,7 @@ class RsiSession:
         # else None) and the caller's note of how to undo its cycle.  A late reply's increment is
         # never applied by the robot (it says so by raising <Delay>), so it is taken back out of
         # the totals (_forget_lost), in either correction mode and either RSI mode.
-        self._sent: deque[tuple[np.ndarray, np.ndarray | None, object]] = deque(maxlen=32)
+        self._sent: deque[tuple[Vec6, Vec6 | None, object]] = deque(maxlen=32)
         # The notes of the increments this packet's <Delay> took back, oldest first.
         self.lost: list[object] = []
         self.restarts = 0  # sessions after the first
@@ -113,7 +116,7 @@ class RsiSession:
         self.total = np.zeros(6)
         self.total_joint_deg = np.zeros(6)
 
-    def sent(self, delta: np.ndarray, note: object = None, joint_deg: np.ndarray | None = None) -> None:
+    def sent(self, delta: Vec6, note: object = None, joint_deg: Vec6 | None = None) -> None:
         """This cycle's increment went out: the robot adds it to C (if it is in time).
 
         ``delta`` is the Cartesian increment (mm, deg); in joint mode ``joint_deg`` is the joint

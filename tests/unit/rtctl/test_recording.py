@@ -12,14 +12,24 @@ import pytest
 from rtctl.bench.cycle import _recording_window
 from rtctl.bench.soak import scan_recording
 from rtctl.errors import InputError
-from rtctl.recording import FORMAT_LINE, RECORD_FIELDS, load_recording
+from rtctl.recording import FORMAT_LINE, HEADER, RECORD_FIELDS, CycleRow, load_recording
 from rtctl.runtime.recorder import Recorder
 
 
-def row(i: int) -> tuple[object, ...]:
+def row(i: int) -> CycleRow:
     vals: list[object] = [1000 + 4 * i, 10_000 * i, 0, "running", "cut", 0]
     vals += [float(i)] * 6 + [math.nan] * 6 + [0.0] * 12 + [0, 100, i, -1, "prepared"]
-    return tuple(vals)
+    return CycleRow(*vals)  # type: ignore[arg-type]
+
+
+def test_the_header_is_the_columns_users_read_in_their_order() -> None:
+    xyzabc = ("x", "y", "z", "a", "b", "c")
+    names = ["ipoc", "t_rx_ns", "t_tx_ns", "state", "phase", "robot_delay"]
+    names += [f"{kind}_{ax}" for kind in ("sp", "m", "e", "corr") for ax in xyzabc]
+    names += ["tracker_status", "tracker_age_us", "tracker_seq", "est_rejected", "reply"]
+    assert "# rtctl recording v1\n" + ",".join(names) + "\n" == HEADER
+    r = row(7)
+    assert (r.ipoc, r.state, r.sp_x, r.corr_c, r.reply) == (1028, "running", 7.0, 0.0, "prepared")
 
 
 async def recorded(tmp_path: Path, n: int) -> Path:

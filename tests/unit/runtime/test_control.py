@@ -177,7 +177,7 @@ def test_a_run_of_late_replies_holds_the_path_back_not_the_robot(feedback: bool)
     assert after_mm <= before_mm + 1e-3, (after_mm, before_mm, 20 * step_mm)
     assert robot.late == 20 and ctl.stats.lost_steps_redone == 20
     # The path moved on by the 200 cycles the robot applied, not by 220.
-    duration_s = ctl.motion._traj.duration_s  # type: ignore[union-attr]
+    duration_s = ctl.cycle_state.track.motion.traj.duration_s  # type: ignore[union-attr]
     assert ctl.progress - progress == pytest.approx(200 * 0.004 / duration_s, rel=1e-6)
     run_to_end(ctl, robot)
     assert ctl.state is State.DONE

@@ -93,7 +93,7 @@ class Cell:
             self.drop_next, self.late = False, self.late + 1
         elif self.frozen:
             pass
-        elif self.ctl._joint:
+        elif self.ctl.cfg.rsi.correction == "joint":
             self.q_deg = self.q_deg + np.array(out) if relative else self.q0_deg + np.array(out)
             if self.ctl.robot_model is not None:
                 self.commanded = self.ctl.robot_model.tool_pose_in_base(self.q_deg)

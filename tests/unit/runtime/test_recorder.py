@@ -4,17 +4,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rtctl.recording import RECORD_FIELDS, load_recording
+from rtctl.recording import RECORD_FIELDS, CycleRow, load_recording
 from rtctl.runtime.recorder import Recorder
 from rtctl.summary import summarize
 
 
-def record(i: int, state: str = "running", phase: str = "cut") -> tuple[object, ...]:
+def record(i: int, state: str = "running", phase: str = "cut") -> CycleRow:
     vals: list[object] = [1000 + 4 * i, 10_000 * i, 0, state, phase, 0]
     vals += [float(i)] * 6 + [float(i)] * 6 + [0.01, 0.0, 0.0, 0.0, 0.0, 0.0] + [0.0] * 6 + [0, 100, i, 0]
     vals += ["prepared"]
     assert len(vals) == len(RECORD_FIELDS)
-    return tuple(vals)
+    return CycleRow(*vals)  # type: ignore[arg-type]
 
 
 async def test_every_cycle_is_written_with_its_reply_time(tmp_path: Path) -> None:

@@ -143,7 +143,7 @@ def test_a_robot_cycle_other_than_rsi_cycle_ms_is_an_alarm_and_blocks_the_start(
     ok = Pair("relative", 0)
     for _ in range(MIN_SESSION_CYCLES):
         ok.cycle()
-    assert ok.ctl.alarms == []
+    assert ok.ctl.alarms == ()
     ok.ctl.load_path(thesis_cut_path())
     ok.ctl.command("arm")
     assert ok.ctl.start_blocker() is None

@@ -1,0 +1,51 @@
+"""Why motion may not start (or resume) now: the robot's session, the tracker, the path, the
+daemon's own preconditions; the controller refuses ``start`` and ``resume`` on the first."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from rtctl.runtime.safety import Blocker, Refusal
+
+if TYPE_CHECKING:
+    from rtctl.runtime.control import Controller
+
+
+def start_blocker(ctl: Controller, resuming: bool = False) -> Blocker | None:
+    """Why motion may not start now (``resuming``: after a hold), or None."""
+    path = ctl.path
+    if path is None:
+        return Blocker(Refusal.NO_PATH, "no path loaded")
+    now = ctl.clock()
+    blocker = ctl.rsi.blocker(now)
+    if blocker:
+        return blocker
+    p0 = ctl.p0
+    assert p0 is not None  # connected: the start pose is known
+    if ctl.cfg.control.feedback:
+        blocker = ctl.pose_source.blocker(now)
+        if blocker:
+            return blocker
+    if not resuming:
+        lim, c, dt_s = ctl.cfg.limits, ctl.cfg.control, ctl.dt_s
+        fastest_mm_s = max(path.feed_mm_min / 60.0 * c.feed_scale, c.approach_speed_mm_s)
+        # Feed-forward alone must fit in the per-cycle step, with room left for feedback.
+        if fastest_mm_s * dt_s > 0.8 * lim.step_mm:
+            return Blocker(
+                Refusal.PATH_TOO_FAST,
+                f"the path needs {fastest_mm_s * dt_s:.3f} mm per cycle at "
+                f"{fastest_mm_s:.1f} mm/s, more than 80 % of the per-cycle limit "
+                f"limits.step_mm = {lim.step_mm:g}",
+            )
+        bad = ctl._outside_envelope(path, p0)
+        if bad is not None:
+            return Blocker(
+                Refusal.ENVELOPE,
+                f"path point {bad} is outside the correction envelope "
+                f"(±{lim.envelope_mm:g} mm, ±{lim.envelope_deg:g}°) around the robot's start pose",
+            )
+    for check in ctl.preconditions:
+        reason = check()
+        if reason:
+            return Blocker(Refusal.PRECONDITION, reason)
+    return None
