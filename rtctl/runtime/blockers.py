@@ -5,6 +5,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
+
+from rtctl.path import ToolPath
+from rtctl.runtime.config import LimitsConfig
 from rtctl.runtime.safety import Blocker, Refusal
 
 if TYPE_CHECKING:
@@ -37,7 +41,7 @@ def start_blocker(ctl: Controller, resuming: bool = False) -> Blocker | None:
                 f"{fastest_mm_s:.1f} mm/s, more than 80 % of the per-cycle limit "
                 f"limits.step_mm = {lim.step_mm:g}",
             )
-        bad = ctl._outside_envelope(path, p0)
+        bad = ctl.envelope.first_outside(path, p0)
         if bad is not None:
             return Blocker(
                 Refusal.ENVELOPE,
@@ -49,3 +53,31 @@ def start_blocker(ctl: Controller, resuming: bool = False) -> Blocker | None:
         if reason:
             return Blocker(Refusal.PRECONDITION, reason)
     return None
+
+
+class Envelope:
+    """The correction envelope (limits.envelope_mm, envelope_deg) around the robot's start pose.
+
+    The result is kept for the path and the pose.  The status asks for the start blocker at
+    every poll while armed, on the event loop that answers the robot, and for a path of tens of
+    thousands of points this takes milliseconds: the daemon asks in its worker thread after a
+    load and an arm (Controller.outside_envelope), so that the poll finds it done.
+    """
+
+    def __init__(self, limits: LimitsConfig) -> None:
+        self.limits = limits
+        self._last: tuple[ToolPath, bytes, int | None] | None = None
+
+    def first_outside(self, path: ToolPath, p0: np.ndarray) -> int | None:
+        """The first point of ``path`` outside the envelope around ``p0``, or None."""
+        key = p0.tobytes()
+        last = self._last
+        if last is None or last[0] is not path or last[1] != key:
+            lim = self.limits
+            dev = path.commanded_mm_deg - p0
+            far = (np.abs(dev[:, :3]) > lim.envelope_mm).any(axis=1) | (
+                np.abs((dev[:, 3:] + 180.0) % 360.0 - 180.0) > lim.envelope_deg  # wrapped, as wrap_deg
+            ).any(axis=1)
+            bad = np.flatnonzero(far)
+            last = self._last = (path, key, int(bad[0]) if len(bad) else None)
+        return last[2]

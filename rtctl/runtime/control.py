@@ -33,7 +33,7 @@ from rtctl.errors import SafetyError
 from rtctl.path import ToolPath
 from rtctl.recording import CycleRow
 from rtctl.runtime import commands
-from rtctl.runtime.blockers import start_blocker
+from rtctl.runtime.blockers import Envelope, start_blocker
 from rtctl.runtime.config import Config
 from rtctl.runtime.cycle import (
     ZERO6,
@@ -127,7 +127,7 @@ class Controller:
         # withdraws the wire's offer and prepares again, rtctl/runtime/prepared.py).
         self.on_drop: Callable[[], None] | None = None
         self._interlock_cfg: InterlockConfig | None = None
-        self._envelope: tuple[ToolPath, bytes, int | None] | None = None  # outside_envelope's last
+        self.envelope = Envelope(config.limits)
 
     # ----- what the status, the TUI and the daemon read -----
 
@@ -139,14 +139,6 @@ class Controller:
     @property
     def state(self) -> State:
         return self._state.safety
-
-    @property
-    def hold_cause(self) -> HoldCause | None:
-        return self._state.hold_cause
-
-    @property
-    def retracted(self) -> bool:
-        return self._state.retracted
 
     @property
     def alarms(self) -> tuple[Alarm, ...]:
@@ -244,29 +236,11 @@ class Controller:
         return start_blocker(self, resuming)
 
     def outside_envelope(self) -> int | None:
-        """The first point of the loaded path outside the correction envelope around the
-        robot's start pose, or None (None too with no path or no pose yet).
-
-        The result is kept for the path and the pose.  The status asks for the start blocker at
-        every poll while armed, on the event loop that answers the robot, and for a path of tens
-        of thousands of points this takes milliseconds: the daemon calls this in its worker
-        thread after a load and an arm, so that the poll finds it done.
-        """
+        """The first point of the loaded path outside the correction envelope around the robot's
+        start pose, or None (None too with no path or no pose yet); kept for the path and pose
+        (rtctl/runtime/blockers.py: the daemon asks in its worker thread, the status polls)."""
         path, p0 = self.path, self.p0
-        return None if path is None or p0 is None else self._outside_envelope(path, p0)
-
-    def _outside_envelope(self, path: ToolPath, p0: np.ndarray) -> int | None:
-        key = p0.tobytes()
-        cached = self._envelope
-        if cached is None or cached[0] is not path or cached[1] != key:
-            lim = self.cfg.limits
-            dev = path.commanded_mm_deg - p0
-            far = (np.abs(dev[:, :3]) > lim.envelope_mm).any(axis=1) | (
-                np.abs((dev[:, 3:] + 180.0) % 360.0 - 180.0) > lim.envelope_deg  # wrapped, as wrap_deg
-            ).any(axis=1)
-            bad = np.flatnonzero(far)
-            cached = self._envelope = (path, key, int(bad[0]) if len(bad) else None)
-        return cached[2]
+        return None if path is None or p0 is None else self.envelope.first_outside(path, p0)
 
     def raise_alarm(self, code: str, message: str) -> None:
         t_s = self.clock()
@@ -300,7 +274,7 @@ class Controller:
         now = t_rx_ns / 1e9
         self._outstanding, self._edits = None, []  # a reply prepared for this packet is not sent
         self._packet_in(pkt, now)
-        inputs = self._inputs(now, self._rsol, self.last_q_deg, pkt.ipoc, t_rx_ns, reply)
+        inputs = _inputs(self, now, self._rsol, self.last_q_deg, pkt.ipoc, t_rx_ns, reply)
         st = step(self._params, self._state, inputs)
         self._state = st.state
         self._book(st, st.undo, st.row)
@@ -321,7 +295,7 @@ class Controller:
             return "first"
         self.pose_source.after_reply()  # every sample so far into the estimator
         rsol = [r + d for r, d in zip(self._rsol, self._last_delta)] if self._rsol is not None else None
-        st = step(self._params, self._state, self._inputs(t_due_ns / 1e9, rsol, None, ipoc, 0, "prepared"))
+        st = step(self._params, self._state, _inputs(self, t_due_ns / 1e9, rsol, None, ipoc, 0, "prepared"))
         p = Prepared(ipoc, t_due_ns, self.rsi.last_delay, self.generation, st.reply, st)
         self._outstanding, self._edits = p, []
         return p
@@ -356,57 +330,6 @@ class Controller:
 
     # ----- the cycle's parts -----
 
-    def _inputs(
-        self,
-        now: float,
-        rsol: Sequence[float] | None,
-        q: tuple[float, ...] | None,
-        ipoc: int,
-        t_rx_ns: int,
-        reply: str,
-    ) -> CycleInputs:
-        """What the step reads: ``now`` the packet's time (monotonic s), ``rsol`` the robot's
-        commanded pose (None: our own sum); the checks only where the state has use for them."""
-        s, src, c = self._state, self.pose_source, self.cfg.control
-        sample = src.latest()
-        meas = src.tool_pose(sample, now)
-        tracker = hold = retract = here = None
-        settled = False
-        auto = s.safety is State.HOLD and s.hold_cause is HoldCause.TRACKER and c.auto_resume
-        if s.safety is State.RUNNING or auto:
-            if c.feedback or auto:
-                tracker = src.blocker(now)
-            settled = auto and tracker is None and src.settled(now)
-            retract, hold = _first(self.retract_checks), _first(self.hold_checks)
-            p0 = self.rsi.p0
-            here = (p0 + self.rsi.total).tolist() if p0 is not None else None
-        # The age the staleness limit judged, kept for the recording: recomputed when a prepared
-        # reply is committed, the robot's clock would already count the packet it answered.
-        age_us = int(src.age_ms(sample, now) * 1000.0) if sample else -1
-        prm, rsi = self._params, self.rsi
-        total = (rsi.total_joint_deg if prm.joint else rsi.total).tolist() if prm.absolute else ZERO6
-        est = src.estimator
-        return CycleInputs(
-            now,
-            self.clock(),
-            sample,
-            meas.tolist() if meas is not None else None,
-            age_us,
-            tracker,
-            settled,
-            hold,
-            retract,
-            here,
-            rsol,
-            total,
-            q,
-            ipoc,
-            t_rx_ns,
-            self.rsi.last_delay,
-            est.rejected if est is not None else -1,
-            reply,
-        )
-
     def _book(self, st: Step, undo: Track | None, row: CycleRow) -> None:
         """The reply went out: C counts its increment (kept with its path step: a late reply's
         step comes back out of the totals, and its path step is undone, RsiSession)."""
@@ -438,16 +361,11 @@ class Controller:
             self._undo_lost(rsi.lost)
 
     def _undo_lost(self, lost: list[object]) -> None:
-        """Replies the robot got too late never moved it: the path waits for it.
-
-        The robot stood still for those cycles (C is already taken back, RsiSession), so the
-        setpoint, the feed-forward's reference and the PID go back to the track before the oldest
-        of them, and the next reply sends the first lost step again.  Left to run on, the setpoint
-        would be those cycles' steps ahead of the robot: with feedback the PID would chase the
-        gap (its integral overshooting), and a stall of 25 cycles at 18 mm/s puts the robot 1.8 mm
-        behind, most of the way to the ±3 mm limit off the nominal path.  Only a stretch of
-        running cycles is undone; one that held, retracted or ended is left as it was.
-        """
+        """Replies the robot got too late never moved it (C is taken back already, RsiSession):
+        the path goes back to the track before the oldest, and the next reply sends its step
+        again.  Left to run on, the setpoint would be those steps ahead of the robot and the PID
+        would chase the gap (25 cycles at 18 mm/s: 1.8 mm of the ±3 mm limit, docs/control.md).
+        Only a stretch of running cycles is undone; one that held, retracted or ended is not."""
         s = self._state
         first = lost[0]
         if s.safety is not State.RUNNING or not all(isinstance(t, Track) for t in lost):
@@ -455,3 +373,47 @@ class Controller:
         assert isinstance(first, Track)
         self._state = CycleState(s.safety, s.hold_cause, s.retracted, first, s.alarms, s.err_norm_mm)
         self.stats.lost_steps_redone += len(lost)
+
+
+def _inputs(
+    ctl: Controller,
+    now: float,
+    rsol: Sequence[float] | None,
+    q: tuple[float, ...] | None,
+    ipoc: int,
+    t_rx_ns: int,
+    reply: str,
+) -> CycleInputs:
+    """What ``ctl``'s step reads: ``now`` the packet's time (monotonic s), ``rsol`` the robot's
+    commanded pose (None: our own sum); the checks only where the state has use for them."""
+    s, c, rsi = ctl.cycle_state, ctl.cfg.control, ctl.rsi
+    hold = retract = here = None
+    auto = s.safety is State.HOLD and s.hold_cause is HoldCause.TRACKER and c.auto_resume
+    checks = s.safety is State.RUNNING or auto
+    sample, meas, age_us, tracker, settled = ctl.pose_source.view(now, checks and (c.feedback or auto), auto)
+    if checks:
+        retract, hold = _first(ctl.retract_checks), _first(ctl.hold_checks)
+        here = (rsi.p0 + rsi.total).tolist() if rsi.p0 is not None else None
+    prm = ctl._params
+    total = (rsi.total_joint_deg if prm.joint else rsi.total).tolist() if prm.absolute else ZERO6
+    est = ctl.pose_source.estimator
+    return CycleInputs(
+        now,
+        ctl.clock(),
+        sample,
+        meas,
+        age_us,
+        tracker,
+        settled,
+        hold,
+        retract,
+        here,
+        rsol,
+        total,
+        q,
+        ipoc,
+        t_rx_ns,
+        rsi.last_delay,
+        est.rejected if est is not None else -1,
+        reply,
+    )

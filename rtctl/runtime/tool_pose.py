@@ -83,6 +83,20 @@ class ToolPoseSource:
         # the PID then steers against.
         return est.predict_pose(est.t_last_s + since_s + self._lead_s)
 
+    def view(
+        self, now: float, blocker: bool, settled: bool
+    ) -> tuple[TrackerSample | None, list[float] | None, int, Blocker | None, bool]:
+        """What one cycle at ``now`` reads of the tracker: the newest sample, the tool pose as six
+        floats (None: none usable), the sample's age in µs as the staleness limit judges it (-1:
+        no sample), and, where asked for, the :meth:`blocker` and whether the estimate is
+        :meth:`settled` (asked only when the tracker does not block)."""
+        sample = self.latest()
+        pose = self.tool_pose(sample, now)
+        why = self.blocker(now) if blocker else None
+        ok = settled and why is None and self.settled(now)
+        age_us = int(self.age_ms(sample, now) * 1000.0) if sample else -1
+        return sample, pose.tolist() if pose is not None else None, age_us, why, ok
+
     def settled(self, now: float) -> bool:
         """The estimate has settled on fresh samples (always, without an estimator): what an
         automatic resume after a tracker loss waits for.  Settled on samples from before the loss
