@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,7 +38,6 @@ from rtctl.runtime.config import Config
 from rtctl.runtime.cycle import (
     ZERO6,
     Alarm,
-    CycleInputs,
     CycleParams,
     CycleState,
     HoldCause,
@@ -48,6 +47,7 @@ from rtctl.runtime.cycle import (
     step,
 )
 from rtctl.runtime.estimation import PoseEstimator
+from rtctl.runtime.inputs import gather
 from rtctl.runtime.interlocks import InterlockConfig
 from rtctl.runtime.robotsetup import robot_model
 from rtctl.runtime.rsi_session import RsiSession
@@ -79,14 +79,6 @@ class Prepared:
     generation: int  # the controller's generation it was computed in (a command changes it)
     out: tuple[float, ...]  # the reply's values
     step: Step  # the cycle's state, row and increment, adopted if the reply is sent
-
-
-def _first(checks: list[Callable[[], str | None]]) -> str | None:
-    for check in checks:
-        reason = check()
-        if reason:
-            return reason
-    return None
 
 
 class Controller:
@@ -123,9 +115,11 @@ class Controller:
         self.generation = 0
         self._outstanding: Prepared | None = None  # prepared, neither sent nor discarded yet
         self._edits: list[Edit] = []  # the changes made since it was prepared (commit)
-        # Called after every change of the generation (a plain notification: the preparer
-        # withdraws the wire's offer and prepares again, rtctl/runtime/prepared.py).
+        # Called after every change of the generation, once the change is whole (a command's or
+        # an alarm's end; a packet's booking's end): the preparer withdraws the wire's offer and
+        # prepares again (rtctl/runtime/prepared.py).  It may commit a reply the wire had sent.
         self.on_drop: Callable[[], None] | None = None
+        self._booking = self._notify = False  # in a packet's booking: on_drop waits for its end
         self._interlock_cfg: InterlockConfig | None = None
         self.envelope = Envelope(config.limits)
 
@@ -255,8 +249,17 @@ class Controller:
         if self._outstanding is not None:
             self._edits.append(edit)
         self.generation += 1
-        if self.on_drop is not None:
+        if self._booking:
+            self._notify = True  # at the end of the packet's booking (_notified)
+        elif self.on_drop is not None:
             self.on_drop()
+
+    def _notified(self) -> None:
+        self._booking = False
+        if self._notify:
+            self._notify = False
+            if self.on_drop is not None:
+                self.on_drop()
 
     # ----- the cycle -----
 
@@ -273,11 +276,13 @@ class Controller:
             return self.hold_correction()
         now = t_rx_ns / 1e9
         self._outstanding, self._edits = None, []  # a reply prepared for this packet is not sent
+        self._booking = True
         self._packet_in(pkt, now)
-        inputs = _inputs(self, now, self._rsol, self.last_q_deg, pkt.ipoc, t_rx_ns, reply)
+        inputs = gather(self, now, self._rsol, self.last_q_deg, pkt.ipoc, t_rx_ns, reply)
         st = step(self._params, self._state, inputs)
         self._state = st.state
         self._book(st, st.undo, st.row)
+        self._notified()
         return st.reply
 
     def prepare(self, ipoc: int, t_due_ns: int) -> Prepared | str:
@@ -295,22 +300,22 @@ class Controller:
             return "first"
         self.pose_source.after_reply()  # every sample so far into the estimator
         rsol = [r + d for r, d in zip(self._rsol, self._last_delta)] if self._rsol is not None else None
-        st = step(self._params, self._state, _inputs(self, t_due_ns / 1e9, rsol, None, ipoc, 0, "prepared"))
+        st = step(self._params, self._state, gather(self, t_due_ns / 1e9, rsol, None, ipoc, 0, "prepared"))
         p = Prepared(ipoc, t_due_ns, self.rsi.last_delay, self.generation, st.reply, st)
         self._outstanding, self._edits = p, []
         return p
 
     def commit(self, p: Prepared, pkt: RobotPacket, t_rx_ns: int) -> None:
         """The prepared reply went out in answer to ``pkt``: adopt its state, book the packet.
-
-        Changes made since it was prepared (the wire process had sent it already when a command
-        came) are made again on its state, after the packet, as they came in time."""
-        st = p.step
+        Changes made since it was prepared (the wire had sent it when a command came) are made
+        again on its state, after the packet, as they came in time."""
+        st, self._booking = p.step, True
         if p is not self._outstanding:
             # Superseded by a reply computed on arrival: the robot got this one too, so C counts it.
             log.error("prepared reply for IPOC %d sent after it was superseded", p.ipoc)
             self._packet_in(pkt, t_rx_ns / 1e9)
             self.rsi.sent(st.delta, None)
+            self._notified()
             return
         edits, self._edits, self._outstanding = self._edits, [], None
         self._state = st.state
@@ -322,6 +327,7 @@ class Controller:
                 self._state = edit(self._state)
             except SafetyError as exc:  # the packet's own cycle made it moot (a hold, the end)
                 log.warning("a command after the reply to IPOC %d no longer applies: %s", p.ipoc, exc)
+        self._notified()
 
     def discard(self, p: Prepared) -> None:
         """The prepared reply is not used: nothing of it stays."""
@@ -373,47 +379,3 @@ class Controller:
         assert isinstance(first, Track)
         self._state = CycleState(s.safety, s.hold_cause, s.retracted, first, s.alarms, s.err_norm_mm)
         self.stats.lost_steps_redone += len(lost)
-
-
-def _inputs(
-    ctl: Controller,
-    now: float,
-    rsol: Sequence[float] | None,
-    q: tuple[float, ...] | None,
-    ipoc: int,
-    t_rx_ns: int,
-    reply: str,
-) -> CycleInputs:
-    """What ``ctl``'s step reads: ``now`` the packet's time (monotonic s), ``rsol`` the robot's
-    commanded pose (None: our own sum); the checks only where the state has use for them."""
-    s, c, rsi = ctl.cycle_state, ctl.cfg.control, ctl.rsi
-    hold = retract = here = None
-    auto = s.safety is State.HOLD and s.hold_cause is HoldCause.TRACKER and c.auto_resume
-    checks = s.safety is State.RUNNING or auto
-    sample, meas, age_us, tracker, settled = ctl.pose_source.view(now, checks and (c.feedback or auto), auto)
-    if checks:
-        retract, hold = _first(ctl.retract_checks), _first(ctl.hold_checks)
-        here = (rsi.p0 + rsi.total).tolist() if rsi.p0 is not None else None
-    prm = ctl._params
-    total = (rsi.total_joint_deg if prm.joint else rsi.total).tolist() if prm.absolute else ZERO6
-    est = ctl.pose_source.estimator
-    return CycleInputs(
-        now,
-        ctl.clock(),
-        sample,
-        meas,
-        age_us,
-        tracker,
-        settled,
-        hold,
-        retract,
-        here,
-        rsol,
-        total,
-        q,
-        ipoc,
-        t_rx_ns,
-        rsi.last_delay,
-        est.rejected if est is not None else -1,
-        reply,
-    )

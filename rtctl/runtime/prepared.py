@@ -23,16 +23,18 @@ A prepared reply is not used, and the packet's reply is computed on arrival as b
 - ``repeat``: the IPOC of the packet before (a duplicated datagram): answered "stay still", and
   the reply prepared for the next packet is kept for it.
 
-Nothing is lost either way: a reply not used is discarded and the controller put back as it was
-before the preparation (:meth:`Controller.discard`).
+Nothing is lost either way: the preparation is a step of the cycle on predicted inputs, which
+changes nothing until its reply is sent (:meth:`Controller.commit`); a reply not used is simply
+dropped (:meth:`Controller.discard`).
 
 With the wire process (drivers/rsi_wire.py, ``rsi.wire_process``) the prepared reply is also
 offered to it (``offers``, the link): the wire sends it the moment the packet is checked, without
 waiting for this event loop, and the link then books it (:meth:`taken`, :meth:`committed`).
 Whatever would make the reply wrong (a command, an alarm: everything that changes the
-controller's generation) withdraws the offer first (:meth:`dropped`, through
-``Controller.on_drop``); if the wire had sent it already, its packet is booked before.  Once the
-change is made, the reply is prepared again and offered anew.
+controller's generation) withdraws the offer once the change is made (:meth:`dropped`, through
+``Controller.on_drop``); if the wire had sent it already, its packet is booked then, and the
+controller applies the change again after it (:meth:`Controller.commit`).  The reply is then
+prepared again and offered anew.
 
 docs/control.md says why the cycle of delay the prepared reply adds is safe.
 """
@@ -166,9 +168,9 @@ class ReplyPreparer:
             self.offers.withdraw(seq)  # books the packet first if the wire sent it already
 
     def dropped(self) -> None:
-        """The controller's generation is about to change (Controller.on_drop: a command, an
-        alarm): the offer is withdrawn, and once the change is made, the reply to the next packet
-        is prepared again, if that packet has not come by then.
+        """The controller's generation has changed (Controller.on_drop: a command, an alarm):
+        the offer is withdrawn, and the reply to the next packet is prepared again (in the loop's
+        next callback), if that packet has not come by then.
 
         Without this, the packet after an operator's command or a path restart would be computed
         on its arrival (``changed``), in an event loop that may still be busy with the command.
@@ -182,7 +184,7 @@ class ReplyPreparer:
         p = self._prepared
         if p is None or p.generation == self.ctl.generation:
             return  # its packet came meanwhile (and was answered on arrival), or nothing changed
-        self._prepared = None  # the drop put back what it changed already (Controller._drop_prepared)
+        self._prepared = None  # computed in an old generation: dropped, it changed nothing
         self.prepare_now()
 
     def compute(self, pkt: RobotPacket, t_rx_ns: int) -> tuple[float, ...]:
