@@ -23,8 +23,9 @@ A prepared reply is not used, and the packet's reply is computed on arrival as b
 - ``repeat``: the IPOC of the packet before (a duplicated datagram): answered "stay still", and
   the reply prepared for the next packet is kept for it.
 
-Nothing is lost either way: a reply not used is discarded and the controller put back as it was
-before the preparation (:meth:`Controller.discard`).
+Nothing is lost either way: the preparation is a step of the cycle on predicted inputs, which
+changes nothing until its reply is sent (:meth:`Controller.commit`); a reply not used is simply
+dropped (:meth:`Controller.discard`).
 
 docs/control.md says why the cycle of delay the prepared reply adds is safe.
 """
@@ -152,7 +153,7 @@ class ReplyPreparer:
         p = self._prepared
         if p is None or p.generation == self.ctl.generation:
             return  # its packet came meanwhile (and was answered on arrival), or nothing changed
-        self._prepared = None  # the drop put back what it changed already (Controller._drop_prepared)
+        self._prepared = None  # computed in an old generation: dropped, it changed nothing
         self.prepare_now()
 
     def compute(self, pkt: RobotPacket, t_rx_ns: int) -> tuple[float, ...]:
