@@ -114,12 +114,10 @@ class Controller:
         self._last_delta: tuple[float, ...] = ZERO6  # the last increment sent
         self.generation = 0
         self._outstanding: Prepared | None = None  # prepared, neither sent nor discarded yet
-        self._edits: list[Edit] = []  # the changes made since it was prepared (commit)
-        # Called after every change of the generation, once the change is whole (a command's or
-        # an alarm's end; a packet's booking's end): the preparer withdraws the wire's offer and
-        # prepares again (rtctl/runtime/prepared.py).  It may commit a reply the wire had sent.
+        # Called after every change of the generation, once the change is made: the preparer
+        # prepares again in the loop's next callback (rtctl/runtime/prepared.py).  It never calls
+        # back into the controller.
         self.on_drop: Callable[[], None] | None = None
-        self._booking = self._notify = False  # in a packet's booking: on_drop waits for its end
         self._interlock_cfg: InterlockConfig | None = None
         self.envelope = Envelope(config.limits)
 
@@ -242,24 +240,12 @@ class Controller:
         self._change(lambda s: commands.alarmed(s, code, message, t_s))
 
     def _change(self, edit: Edit) -> None:
-        """The state changed by ``edit``; a reply prepared before is not sent now (its generation
-        is old), unless the wire had sent it already (commit).  The notification comes last, when
-        nothing is left half done."""
+        """The state changed by ``edit``: a reply prepared before is of an old generation and is
+        not sent (ReplyPreparer checks it), and the preparer hears of it."""
         self._state = edit(self._state)
-        if self._outstanding is not None:
-            self._edits.append(edit)
         self.generation += 1
-        if self._booking:
-            self._notify = True  # at the end of the packet's booking (_notified)
-        elif self.on_drop is not None:
+        if self.on_drop is not None:
             self.on_drop()
-
-    def _notified(self) -> None:
-        self._booking = False
-        if self._notify:
-            self._notify = False
-            if self.on_drop is not None:
-                self.on_drop()
 
     # ----- the cycle -----
 
@@ -275,14 +261,12 @@ class Controller:
             self.stats.repeats += 1
             return self.hold_correction()
         now = t_rx_ns / 1e9
-        self._outstanding, self._edits = None, []  # a reply prepared for this packet is not sent
-        self._booking = True
+        self._outstanding = None  # a reply prepared for this packet is not sent
         self._packet_in(pkt, now)
         inputs = gather(self, now, self._rsol, self.last_q_deg, pkt.ipoc, t_rx_ns, reply)
         st = step(self._params, self._state, inputs)
         self._state = st.state
         self._book(st, st.undo, st.row)
-        self._notified()
         return st.reply
 
     def prepare(self, ipoc: int, t_due_ns: int) -> Prepared | str:
@@ -302,37 +286,29 @@ class Controller:
         rsol = [r + d for r, d in zip(self._rsol, self._last_delta)] if self._rsol is not None else None
         st = step(self._params, self._state, gather(self, t_due_ns / 1e9, rsol, None, ipoc, 0, "prepared"))
         p = Prepared(ipoc, t_due_ns, self.rsi.last_delay, self.generation, st.reply, st)
-        self._outstanding, self._edits = p, []
+        self._outstanding = p
         return p
 
     def commit(self, p: Prepared, pkt: RobotPacket, t_rx_ns: int) -> None:
-        """The prepared reply went out in answer to ``pkt``: adopt its state, book the packet.
-        Changes made since it was prepared (the wire had sent it when a command came) are made
-        again on its state, after the packet, as they came in time."""
-        st, self._booking = p.step, True
-        if p is not self._outstanding:
-            # Superseded by a reply computed on arrival: the robot got this one too, so C counts it.
+        """The prepared reply went out in answer to ``pkt``: adopt its state, book the packet."""
+        st = p.step
+        if p is not self._outstanding or p.generation != self.generation:
+            # A bug in the link or the preparer (they send only the current generation's reply):
+            # its state is not adopted, but the robot got the increment, so C counts it.
             log.error("prepared reply for IPOC %d sent after it was superseded", p.ipoc)
             self._packet_in(pkt, t_rx_ns / 1e9)
             self.rsi.sent(st.delta, None)
-            self._notified()
             return
-        edits, self._edits, self._outstanding = self._edits, [], None
+        self._outstanding = None
         self._state = st.state
         self._packet_in(pkt, t_rx_ns / 1e9)
         rejected = self.estimator.rejected if self.estimator is not None else -1
-        self._book(st, None if edits else st.undo, st.row._replace(t_rx_ns=t_rx_ns, est_rejected=rejected))
-        for edit in edits:  # a command after the packet's reply was sent (wire process)
-            try:
-                self._state = edit(self._state)
-            except SafetyError as exc:  # the packet's own cycle made it moot (a hold, the end)
-                log.warning("a command after the reply to IPOC %d no longer applies: %s", p.ipoc, exc)
-        self._notified()
+        self._book(st, st.undo, st.row._replace(t_rx_ns=t_rx_ns, est_rejected=rejected))
 
     def discard(self, p: Prepared) -> None:
         """The prepared reply is not used: nothing of it stays."""
         if self._outstanding is p:
-            self._outstanding, self._edits = None, []
+            self._outstanding = None
 
     # ----- the cycle's parts -----
 
