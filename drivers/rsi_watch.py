@@ -187,12 +187,18 @@ class ReplyWatch:
             self.counters.answered += 1
 
 
+def watch_priority(loop_priority: int) -> int:
+    """The watch's SCHED_FIFO priority: one above the event loop's, below the kernel's threaded
+    IRQs (50), which must still run before both (systemd/rtctl.service's LimitRTPRIO allows it)."""
+    return min(loop_priority + 1, 49)
+
+
 def _one_step_up() -> None:
     """Above the event loop's thread when the daemon runs SCHED_FIFO: on one CPU a loop that spins
     would otherwise never let this thread run (rtctl/runtime/rt.py sets the daemon's priority)."""
     try:
         if os.sched_getscheduler(0) == os.SCHED_FIFO:
-            prio = os.sched_getparam(0).sched_priority
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(min(prio + 1, 49)))
+            prio = watch_priority(os.sched_getparam(0).sched_priority)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
     except OSError as exc:
         log.warning("reply watch: stays at the daemon's priority (%s)", exc)

@@ -18,16 +18,13 @@ checks are preconditions the daemon installs (rtctl/runtime/daemon.py, _install_
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 
 from rtctl.runtime.config import Config
 from rtctl.runtime.control import Controller
 
 
-def frames_blockers(
-    cfg: Config, ctl: Controller, clock: Callable[[], float] = time.monotonic
-) -> list[Callable[[], str | None]]:
+def frames_blockers(cfg: Config, ctl: Controller) -> list[Callable[[], str | None]]:
     """The start checks for ``cfg``: none without feedback."""
     if not cfg.control.feedback:
         return []
@@ -45,10 +42,10 @@ def frames_blockers(
         p0 = ctl.p0
         if p0 is None:
             return None  # no robot pose yet: the robot's own start blocker says so
-        now = clock()
-        meas = ctl.pose_source.tool_pose(ctl.pose_source.latest(), now)
-        if meas is None:
+        sample = ctl.pose_source.latest()
+        if sample is None or not sample.status.usable:
             return None  # no tool pose: the tracker's own start blocker says so
+        meas = ctl.pose_source.measure(sample)  # the raw sample through the frames, no estimate
         robot = p0 + ctl.total
         d_mm = math.dist(meas[:3].tolist(), robot[:3].tolist())
         if d_mm <= f.max_pose_disagreement_mm:

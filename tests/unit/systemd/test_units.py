@@ -15,8 +15,7 @@ import sys
 
 import pytest
 
-from rtctl.runtime.rt import RtConfig
-from rtctl.runtime.wire import wire_priority
+from rtctl.drivers.rsi_watch import watch_priority
 
 UNITS = pathlib.Path(__file__).resolve().parents[3] / "systemd"
 INSTALLED = "/usr/local/bin/rtctl"
@@ -83,9 +82,9 @@ def test_daemon_unit_has_notify_watchdog_rt_and_hardening() -> None:
     assert one["ExecStart"] == f"{INSTALLED} run --config /etc/rtctl/rtctl.toml"
     assert 0 < float(one["WatchdogSec"]) <= 5 and one["Restart"] == "on-failure"
     assert one["CPUSchedulingPolicy"] == "fifo" and 0 < int(one["CPUSchedulingPriority"]) < 50
-    # The wire process asks for one step above the daemon (rtctl/runtime/wire.py), below the IRQs.
-    wire = wire_priority(RtConfig(priority=int(one["CPUSchedulingPriority"])))
-    assert int(one["LimitRTPRIO"]) >= wire == int(one["CPUSchedulingPriority"]) + 1 < 50
+    # The reply watch asks for one step above the event loop (drivers/rsi_watch.py), below the IRQs.
+    watch = watch_priority(int(one["CPUSchedulingPriority"]))
+    assert int(one["LimitRTPRIO"]) >= watch == int(one["CPUSchedulingPriority"]) + 1 < 50
     assert one["LimitMEMLOCK"] == "infinity" and one["RestrictRealtime"] == "no"
     for key, value in {
         "ProtectSystem": "strict",
