@@ -22,7 +22,7 @@ import asyncio
 import json
 import logging
 import os
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Self
@@ -35,13 +35,56 @@ MAX_CLIENTS = 16
 Handler = Callable[[dict[str, Any]], Awaitable[dict[str, Any]]]
 
 
+# The shipped unit's socket: RuntimeDirectory=rtctl (systemd/rtctl.service) and [api] socket.
+SERVICE_SOCKET = Path("/run/rtctl/rtctl.sock")
+USER_SOCKET_DIR = Path("/tmp")  # a daemon run by hand: rtctl-<uid>.sock there
+
+
 def default_socket_path() -> Path:
-    """$RTCTL_SOCKET, else systemd's $RUNTIME_DIRECTORY, else a per-user file in /tmp."""
+    """The daemon's own socket: $RTCTL_SOCKET, else systemd's $RUNTIME_DIRECTORY, else a per-user
+    file in /tmp (a daemon run by hand)."""
     if os.environ.get("RTCTL_SOCKET"):
         return Path(os.environ["RTCTL_SOCKET"])
     if os.environ.get("RUNTIME_DIRECTORY"):
         return Path(os.environ["RUNTIME_DIRECTORY"].split(":")[0]) / "rtctl.sock"
-    return Path("/tmp") / f"rtctl-{os.getuid()}.sock"
+    return USER_SOCKET_DIR / f"rtctl-{os.getuid()}.sock"
+
+
+def client_socket_paths(environ: Mapping[str, str] | None = None, uid: int | None = None) -> tuple[Path, ...]:
+    """Where a client (``rtctl status``, the TUI) looks for a daemon, in order.
+
+    $RTCTL_SOCKET alone when set; else the daemon's own default (:func:`default_socket_path`: a
+    daemon the same user runs by hand), then the service's :data:`SERVICE_SOCKET`.
+
+    >>> client_socket_paths({}, 1000)
+    (PosixPath('/tmp/rtctl-1000.sock'), PosixPath('/run/rtctl/rtctl.sock'))
+    >>> client_socket_paths({"RTCTL_SOCKET": "/srv/r.sock"}, 1000)
+    (PosixPath('/srv/r.sock'),)
+    """
+    env = os.environ if environ is None else environ
+    if env.get("RTCTL_SOCKET"):
+        return (Path(env["RTCTL_SOCKET"]),)
+    out = [Path(d) / "rtctl.sock" for d in env.get("RUNTIME_DIRECTORY", "").split(":")[:1] if d]
+    out.append(USER_SOCKET_DIR / f"rtctl-{os.getuid() if uid is None else uid}.sock")
+    if SERVICE_SOCKET not in out:
+        out.append(SERVICE_SOCKET)
+    return tuple(out)
+
+
+def unreachable_message(tried: Sequence[tuple[Path, str]]) -> str:
+    """One line naming every socket looked at and why each did not answer."""
+    return "cannot reach the daemon: " + "; ".join(f"{p}: {why}" for p, why in tried)
+
+
+def connect_error(exc: OSError) -> str:
+    """Why a ``connect`` failed, in an operator's words."""
+    if isinstance(exc, FileNotFoundError):
+        return "no socket"
+    if isinstance(exc, ConnectionRefusedError):
+        return "connection refused (daemon not running)"
+    if isinstance(exc, PermissionError):
+        return "permission denied (are you in group rtctl?)"
+    return f"{type(exc).__name__}: {exc}"
 
 
 class ApiServer:
@@ -134,9 +177,46 @@ class ApiServer:
             pass
 
 
-async def call(socket_path: Path, cmd: str, /, timeout_s: float = 5.0, **args: Any) -> dict[str, Any]:
-    """Client: one request to a running daemon (``args`` become fields of the request)."""
-    reader, writer = await asyncio.wait_for(asyncio.open_unix_connection(str(socket_path)), timeout_s)
+class DaemonUnreachable(OSError):
+    """No socket tried answered the connect; the message names each and why."""
+
+
+async def open_first(
+    socket_paths: Sequence[Path], timeout_s: float
+) -> tuple[Path, asyncio.StreamReader, asyncio.StreamWriter]:
+    """A connection to the first of ``socket_paths`` that takes one; DaemonUnreachable naming each else."""
+    tried: list[tuple[Path, str]] = []
+    for path in socket_paths:
+        try:
+            reader, writer = await asyncio.wait_for(asyncio.open_unix_connection(str(path)), timeout_s)
+        except TimeoutError:
+            tried.append((path, f"no connection within {timeout_s:g} s"))
+        except OSError as exc:
+            tried.append((path, connect_error(exc)))
+        else:
+            return path, reader, writer
+    raise DaemonUnreachable(unreachable_message(tried))
+
+
+async def call_first(
+    socket_paths: Sequence[Path], cmd: str, /, timeout_s: float = 5.0, **args: Any
+) -> tuple[Path, dict[str, Any]]:
+    """Client: :func:`call` on the first of ``socket_paths`` that takes the connection.
+
+    Only a failed ``connect`` moves on to the next: a request once delivered is never sent twice
+    (``start`` to two daemons).  Unreachable names every socket tried when none connects.
+    """
+    path, reader, writer = await open_first(socket_paths, timeout_s)
+    return path, await _exchange(reader, writer, cmd, timeout_s, args)
+
+
+async def _exchange(
+    reader: asyncio.StreamReader,
+    writer: asyncio.StreamWriter,
+    cmd: str,
+    timeout_s: float,
+    args: dict[str, Any],
+) -> dict[str, Any]:
     try:
         writer.write((json.dumps({"cmd": cmd, **args}) + "\n").encode())
         await writer.drain()
@@ -145,3 +225,9 @@ async def call(socket_path: Path, cmd: str, /, timeout_s: float = 5.0, **args: A
         writer.close()
     out: dict[str, Any] = json.loads(line)
     return out
+
+
+async def call(socket_path: Path, cmd: str, /, timeout_s: float = 5.0, **args: Any) -> dict[str, Any]:
+    """Client: one request to a running daemon (``args`` become fields of the request)."""
+    reader, writer = await asyncio.wait_for(asyncio.open_unix_connection(str(socket_path)), timeout_s)
+    return await _exchange(reader, writer, cmd, timeout_s, args)

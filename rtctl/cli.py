@@ -42,6 +42,7 @@ def _run(args: argparse.Namespace) -> int:
         socket_path=args.socket,
         max_seconds=args.max_seconds,
         exit_when_done=args.exit_when_done,
+        data_dir=args.data_dir,
     )
     from rtctl.runtime.logsetup import queued_logging
 
@@ -50,16 +51,17 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _api(args: argparse.Namespace) -> int:
-    from rtctl.api import call, default_socket_path
+    from rtctl.api import DaemonUnreachable, call_first, client_socket_paths
 
     extra: dict[str, Any] = {"path": str(Path(args.file).resolve())} if args.cmd == "load" else {}
+    paths = (args.socket,) if args.socket else client_socket_paths()
     try:
-        reply = asyncio.run(call(args.socket or default_socket_path(), args.cmd, **extra))
-    except (OSError, TimeoutError) as exc:
-        print(
-            f"rtctl: cannot reach the daemon at {args.socket or default_socket_path()}: {exc}",
-            file=sys.stderr,
-        )
+        _path, reply = asyncio.run(call_first(paths, args.cmd, **extra))
+    except DaemonUnreachable as exc:
+        print(f"rtctl: {exc}", file=sys.stderr)
+        return 1
+    except (OSError, TimeoutError) as exc:  # connected, then no (whole) reply
+        print(f"rtctl: the daemon did not answer: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
     print(json.dumps(reply, indent=2))
     return 0 if reply.get("ok") else 1
@@ -150,6 +152,12 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     r.add_argument("--path", type=Path, help="path file to run once the robot is connected")
     r.add_argument("--dry-run", action="store_true", help="stream the path without tracker feedback")
     r.add_argument("--socket", type=Path, help="control API socket")
+    r.add_argument(
+        "--data-dir",
+        type=Path,
+        help="absolute directory for recordings/ and paths/ (default: $STATE_DIRECTORY, else the"
+        " working directory; docs/commissioning.md)",
+    )
     r.add_argument("--feed-scale", type=float, help="multiply the path feed (quick tests only)")
     r.add_argument("--max-seconds", type=float, help="exit after this long (bounded runs)")
     r.add_argument("--exit-when-done", action="store_true", help="exit once the path is done or faulted")
@@ -159,7 +167,12 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         a = sub.add_parser(cmd, help=f"send '{cmd}' to the running daemon")
         if cmd == "load":
             a.add_argument("file", type=Path)
-        a.add_argument("--socket", type=Path)
+        a.add_argument(
+            "--socket",
+            type=Path,
+            help="default: $RTCTL_SOCKET, else the first of /tmp/rtctl-$UID.sock and"
+            " /run/rtctl/rtctl.sock that answers",
+        )
         a.set_defaults(fn=_api, cmd=cmd)
 
     s = sub.add_parser(

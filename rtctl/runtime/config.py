@@ -213,9 +213,10 @@ class ApiConfig:
 
     socket: str = ""  # "" → $RTCTL_SOCKET, $RUNTIME_DIRECTORY/rtctl.sock or /tmp/rtctl-<uid>.sock
     mode: int = 0o660  # owner and group only: operators are in the daemon's group
-    # Where ``load`` may read path files, subdirectories included, relative ones from the working
-    # directory (rtctl/pathread.py); empty: the service's $STATE_DIRECTORY, else the daemon's
-    # working directory and its --path file's.
+    # Where ``load`` may read path files, subdirectories included, relative ones under the data
+    # directory (rtctl/runtime/datadir.py); empty: <data>/paths (the service's
+    # $STATE_DIRECTORY/paths, or --data-dir's), else the daemon's working directory and its
+    # --path file's.
     path_dirs: tuple[str, ...] = ()
     max_path_bytes: int = DEFAULT_MAX_PATH_BYTES  # bytes; a larger file is refused unread
     # One request is one line of JSON: longer is refused before it is buffered whole (bytes) ...
@@ -246,6 +247,7 @@ class ApiConfig:
 @dataclass(frozen=True)
 class RecorderConfig:
     enabled: bool = True
+    # relative: under the data directory (rtctl/runtime/datadir.py), never the working directory alone
     directory: str = "recordings"
     flush_interval_s: float = 0.1
 

@@ -30,9 +30,11 @@ from rtctl.drivers.spindle import Spindle
 from rtctl.drivers.tracker import Tracker
 from rtctl.errors import DeviceError, PathFileError, RtctlError, SafetyError
 from rtctl.path import ToolPath, load_path
-from rtctl.pathread import allowed_dirs, read_path_file
+from rtctl.pathread import read_path_file
 from rtctl.runtime.config import Config
 from rtctl.runtime.control import Controller
+from rtctl.runtime.datadir import make_paths_folder
+from rtctl.runtime.datadir import resolve as resolve_dirs
 from rtctl.runtime.devices import make_spindle, make_tracker
 from rtctl.runtime.prepared import ReplyPreparer
 from rtctl.runtime.recorder import Recorder
@@ -82,6 +84,7 @@ class Daemon:
         socket_path: Path | None = None,
         max_seconds: float | None = None,
         exit_when_done: bool = False,
+        data_dir: Path | None = None,
     ) -> None:
         self.cfg = config.checked()  # a config built in code is checked as a file's is (configcheck)
         self.path_file = path_file
@@ -102,7 +105,9 @@ class Daemon:
         self._stop = asyncio.Event()
         # Path reads and checks: not real time (rtctl/runtime/rt.py, background_thread).
         self._background = ThreadPoolExecutor(1, "rtctl-background", initializer=background_thread)
-        self.path_dirs = allowed_dirs(config.api.path_dirs, os.environ, Path.cwd(), path_file)
+        # Recordings and load's directories: config key > --data-dir > $STATE_DIRECTORY > cwd
+        self.dirs = resolve_dirs(self.cfg, data_dir, os.environ, Path.cwd(), path_file)
+        self.path_dirs = self.dirs.paths
         self.started_mono_s = time.monotonic()
 
     def new_controller(self, tracker: Tracker | None) -> Controller:
@@ -268,7 +273,7 @@ class Daemon:
                 self.spindle = await stack.enter_async_context(spindle)
             if cfg.recorder.enabled:
                 self.recorder = await stack.enter_async_context(
-                    Recorder(cfg.recorder.directory, cfg.recorder.flush_interval_s)
+                    Recorder(self.dirs.recordings or "", cfg.recorder.flush_interval_s)
                 )
             ctl = self.new_controller(tracker)
             self.controller = ctl
@@ -310,7 +315,14 @@ class Daemon:
                     max_clients=a.max_clients,
                 )
             )
-            log.info("load reads path files under %s", ", ".join(map(str, self.path_dirs)))
+            if self.dirs.paths_folder is not None:
+                make_paths_folder(self.dirs.paths_folder)
+            log.info(
+                "data directory %s (%s); load reads path files under %s",
+                self.dirs.root,
+                self.dirs.source,
+                ", ".join(map(str, self.path_dirs)),
+            )
             if cfg.mqtt.enabled:
                 self.telemetry = await stack.enter_async_context(
                     Telemetry(cfg.mqtt, on_command=self._mqtt_command if cfg.mqtt.commands else None)

@@ -392,7 +392,12 @@ def _positive(text: str) -> float:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = "Operator TUI for a running daemon (keys are listed in the footer; see docs/tui.md)."
-    p.add_argument("--socket", type=Path, help="control API socket (default: as `rtctl run`)")
+    p.add_argument(
+        "--socket",
+        type=Path,
+        help="control API socket (default: $RTCTL_SOCKET, else the first of"
+        " /tmp/rtctl-$UID.sock and /run/rtctl/rtctl.sock that answers)",
+    )
     p.add_argument("--poll-hz", type=_positive, default=5.0, help="status polls per second (default 5)")
     p.add_argument(
         "--timeout", type=_positive, default=1.0, help="seconds before a poll counts as unreachable (1)"
@@ -402,12 +407,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from textual.logging import TextualHandler
 
-    from rtctl.api import default_socket_path
+    from rtctl.api import client_socket_paths
 
     # rtctl.cli configured logging to stderr, which would scribble over the screen.
     root = logging.getLogger()
     root.handlers[:] = [TextualHandler()]
-    source = SocketSource(args.socket or default_socket_path())
+    source = SocketSource(*((args.socket,) if args.socket else client_socket_paths()))
     app = OperatorApp(source, poll_hz=args.poll_hz, timeout_s=args.timeout)
     app.run()
     return app.return_code or 0

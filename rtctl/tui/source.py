@@ -13,6 +13,8 @@ import json
 from pathlib import Path
 from typing import Any, Protocol
 
+from rtctl.api import DaemonUnreachable, open_first
+
 
 class Unreachable(Exception):
     """The daemon did not answer (no socket, refused, timed out, hung up, garbage)."""
@@ -38,8 +40,10 @@ class SocketSource:
     "delivered, no reply" (it may have happened) come out as different errors.
     """
 
-    def __init__(self, path: Path) -> None:
-        self.path = path
+    def __init__(self, *paths: Path) -> None:
+        # More than one: rtctl.api.client_socket_paths' order; the first that connects is used.
+        self.paths = paths
+        self.path = paths[0]  # the one that last connected
 
     @property
     def label(self) -> str:
@@ -47,17 +51,9 @@ class SocketSource:
 
     async def call(self, cmd: str, timeout_s: float, **args: Any) -> dict[str, Any]:
         try:
-            reader, writer = await asyncio.wait_for(asyncio.open_unix_connection(str(self.path)), timeout_s)
-        except FileNotFoundError:
-            raise Unreachable(f"no socket at {self.path}") from None
-        except ConnectionRefusedError:
-            raise Unreachable("connection refused (daemon not running)") from None
-        except TimeoutError:
-            raise Unreachable(f"cannot connect within {timeout_s:g} s") from None
-        except PermissionError as exc:
-            raise Unreachable(f"permission denied on {self.path} (are you in group rtctl?)") from exc
-        except OSError as exc:
-            raise Unreachable(f"{type(exc).__name__}: {exc}") from exc
+            self.path, reader, writer = await open_first(self.paths, timeout_s)
+        except DaemonUnreachable as exc:
+            raise Unreachable(str(exc)) from None
         try:
             writer.write((json.dumps({"cmd": cmd, **args}) + "\n").encode())
             # One bound for the rest: a stopped (SIGSTOP) or wedged daemon accepts the connection

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from rtctl.runtime.config import load_config
+from rtctl.runtime.datadir import resolve
 
 REPO = Path(__file__).resolve().parents[2]
 BLOCK = re.compile(r"^```toml[ \t]*\n(.*?)^```", re.MULTILINE | re.DOTALL)
@@ -59,4 +60,7 @@ def test_the_shipped_cell_config_documents_every_key_it_sets() -> None:
             assert "#" in line or lines[i - 1].startswith("#") or re.match(r"^\w+\s*=", lines[i - 1]), line
     cfg = load_config(REPO / "systemd" / "rtctl.toml.example")
     assert cfg.rsi.with_stop and cfg.rsi.listen_host != "0.0.0.0"
-    assert Path(cfg.recorder.directory).is_absolute()  # the unit's working directory is not the state one
+    # Nothing relative to the unit's working directory (/): the directories follow the state one.
+    dirs = resolve(cfg, None, {"STATE_DIRECTORY": "/var/lib/rtctl", "INVOCATION_ID": "1"}, Path("/"))
+    assert dirs.recordings == Path("/var/lib/rtctl/recordings")
+    assert dirs.paths == (Path("/var/lib/rtctl/paths"),)

@@ -55,7 +55,7 @@ async def test_status_and_commands_through_the_daemons_api_server(tmp_path: Path
 
 
 async def test_no_socket_file(tmp_path: Path) -> None:
-    with pytest.raises(Unreachable, match="no socket at"):
+    with pytest.raises(Unreachable, match=r"none\.sock: no socket"):
         await SocketSource(tmp_path / "none.sock").call("status", 1.0)
 
 
