@@ -9,8 +9,10 @@ is, in this order of precedence:
 1. ``--data-dir DIR`` of ``rtctl run`` (must be absolute);
 2. systemd's ``$STATE_DIRECTORY`` (the first of its ``:``-separated entries), ``/var/lib/rtctl``
    under the shipped unit;
-3. for a daemon run by hand (no systemd ``$INVOCATION_ID``), the working directory, as before.
-   A daemon that systemd started without either is refused: its working directory is ``/``.
+3. for a daemon run by hand, the working directory, as before; but never ``/``, the working
+   directory systemd gives a unit without ``WorkingDirectory=``: a daemon there with neither of
+   the above is refused (``$INVOCATION_ID`` is no test of "under systemd": a desktop's terminals
+   run as systemd user services and their shells inherit it).
 
 An explicit config key beats all three: ``recorder.directory`` and ``api.path_dirs``, absolute as
 given, relative ones under the data directory.  Left empty, recordings go to
@@ -38,7 +40,7 @@ PATHS_DIR_MODE = 0o2770  # operators (the daemon's group) write path files; setg
 
 @dataclass(frozen=True)
 class DataDirs:
-    root: Path | None  # None: started by systemd with no state directory (only explicit keys work)
+    root: Path | None  # None: none found, working directory / (only absolute keys work)
     source: str  # what chose root: "--data-dir", "$STATE_DIRECTORY" or "working directory"
     recordings: Path | None  # None: the recorder is off
     paths: tuple[Path, ...]  # load's allowed directories, symlinks resolved
@@ -56,7 +58,7 @@ def _root(data_dir: Path | None, environ: Mapping[str, str], cwd: Path) -> tuple
     state = [d for d in environ.get("STATE_DIRECTORY", "").split(":") if d]
     if state:
         return Path(state[0]), "$STATE_DIRECTORY"
-    if environ.get("INVOCATION_ID"):  # started by systemd: cwd is / and the filesystem read-only
+    if cwd == Path("/"):  # a unit's default working directory, read-only under ProtectSystem=
         return None, "none"
     return cwd, "working directory"
 
@@ -84,9 +86,9 @@ def resolve(
             return Path(value)
         if root is None:
             raise ConfigError(
-                f"{key}: {value!r} is relative, and systemd started the daemon without"
-                " StateDirectory= (no $STATE_DIRECTORY) or --data-dir; give an absolute directory,"
-                " --data-dir, or StateDirectory=rtctl in the unit"
+                f"{key}: {value!r} is relative, and the daemon has neither --data-dir nor"
+                " $STATE_DIRECTORY and runs from /; give an absolute directory, --data-dir, or"
+                " StateDirectory=rtctl in its unit"
             )
         return root / value
 

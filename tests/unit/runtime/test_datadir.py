@@ -13,7 +13,7 @@ from rtctl.errors import ConfigError
 from rtctl.runtime.config import ApiConfig, Config, RecorderConfig
 from rtctl.runtime.datadir import make_paths_folder, resolve
 
-STATE = {"STATE_DIRECTORY": "/var/lib/rtctl", "INVOCATION_ID": "0123"}
+STATE = {"STATE_DIRECTORY": "/var/lib/rtctl", "INVOCATION_ID": "0123"}  # what systemd sets
 CWD = Path("/")  # the unit's working directory
 
 
@@ -39,7 +39,8 @@ def test_data_dir_beats_the_state_directory_and_a_config_key_beats_both(tmp_path
 
 def test_by_hand_the_working_directory_as_before(tmp_path: Path) -> None:
     cut = tmp_path / "cuts" / "a.path"
-    d = resolve(Config(), None, {}, tmp_path, cut)
+    # INVOCATION_ID too: a shell in a desktop terminal (a systemd user service) inherits it.
+    d = resolve(Config(), None, {"INVOCATION_ID": "0123"}, tmp_path, cut)
     assert d.source == "working directory" and d.recordings == tmp_path / "recordings"
     assert d.paths == (tmp_path.resolve(), (tmp_path / "cuts").resolve()) and d.paths_folder is None
 
@@ -49,7 +50,7 @@ def test_a_relative_data_dir_is_refused() -> None:
         resolve(Config(), Path("data"), {}, CWD)
 
 
-def test_systemd_without_a_state_directory_is_refused_unless_every_place_is_absolute() -> None:
+def test_from_root_without_a_state_directory_it_is_refused_unless_every_place_is_absolute() -> None:
     env = {"INVOCATION_ID": "0123"}  # a unit without StateDirectory=: cwd / is no place to write
     with pytest.raises(ConfigError, match=r"recorder\.directory: 'recordings' is relative.*StateDirectory="):
         resolve(Config(), None, env, CWD)
