@@ -1,15 +1,17 @@
 """The daemon in the systemd unit's own conditions records into the state directory.
 
 systemd/rtctl.service gives the daemon working directory ``/``, ``ProtectSystem=strict`` (all of
-the filesystem read-only but its ``StateDirectory=`` and ``RuntimeDirectory=``), ``ProtectHome``,
-and the environment systemd sets (``STATE_DIRECTORY``, ``RUNTIME_DIRECTORY``, ``INVOCATION_ID``,
-``NOTIFY_SOCKET``, a ``HOME`` it cannot use).  Here the same is made with a private mount
-namespace (``unshare --mount``; ``--map-root-user`` when not root): every mount holding the repo,
-the interpreter, /tmp and / is remounted read-only, except two temporary directories bound in as
-the state and the runtime directory.  Then ``rtctl run --dry-run`` (no tracker) against
-``rtctl sim krc4`` on loopback, a separate process outside the namespace, as the unit would run
-it: it must come up (READY=1), take a path an operator put in ``<state>/paths``, answer the robot
-and leave its recording in ``<state>/recordings``.
+the filesystem read-only but its ``StateDirectory=`` and ``RuntimeDirectory=``), a private
+writable ``/tmp`` (``PrivateTmp``) and the environment systemd sets (``STATE_DIRECTORY``,
+``RUNTIME_DIRECTORY``, ``INVOCATION_ID``, ``NOTIFY_SOCKET``, a ``HOME`` it cannot use).  Here the
+same is made with a private mount namespace (``unshare --mount``; ``--map-root-user`` when not
+root): the mounts holding /, the repo and the interpreter are remounted read-only, a fresh tmpfs
+covers /tmp, and two temporary directories are bound in, writable, as the state and the runtime
+directory.  (``ProtectHome`` is not imitated: a test machine's interpreter may live under /root.)
+Then ``rtctl run --dry-run`` (no tracker) against ``rtctl sim krc4`` on loopback, a separate
+process outside the namespace: it must come up (READY=1), refuse a path outside its paths folder,
+take one an operator put in ``<state>/paths``, answer the robot, exit 0 on SIGTERM and leave its
+recording, and nothing else, in the state directory.
 """
 
 from __future__ import annotations
