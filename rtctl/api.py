@@ -180,6 +180,10 @@ class ApiServer:
 class DaemonUnreachable(OSError):
     """No socket tried answered the connect; the message names each and why."""
 
+    def __init__(self, tried: Sequence[tuple[Path, str]]) -> None:
+        super().__init__(unreachable_message(tried))
+        self.tried = tuple(tried)
+
 
 async def open_first(
     socket_paths: Sequence[Path], timeout_s: float
@@ -195,7 +199,7 @@ async def open_first(
             tried.append((path, connect_error(exc)))
         else:
             return path, reader, writer
-    raise DaemonUnreachable(unreachable_message(tried))
+    raise DaemonUnreachable(tried)
 
 
 async def call_first(

@@ -53,7 +53,11 @@ class SocketSource:
         try:
             self.path, reader, writer = await open_first(self.paths, timeout_s)
         except DaemonUnreachable as exc:
-            raise Unreachable(str(exc)) from None
+            if len(exc.tried) != 1:
+                raise Unreachable(str(exc)) from None  # every socket looked at, and why
+            # One socket: it is in the title bar already, the banner says only why.
+            path, why = exc.tried[0]
+            raise Unreachable(f"no socket at {path}" if why == "no socket" else why) from None
         try:
             writer.write((json.dumps({"cmd": cmd, **args}) + "\n").encode())
             # One bound for the rest: a stopped (SIGSTOP) or wedged daemon accepts the connection

@@ -55,8 +55,22 @@ async def test_status_and_commands_through_the_daemons_api_server(tmp_path: Path
 
 
 async def test_no_socket_file(tmp_path: Path) -> None:
-    with pytest.raises(Unreachable, match=r"none\.sock: no socket"):
+    with pytest.raises(Unreachable, match="no socket at"):
         await SocketSource(tmp_path / "none.sock").call("status", 1.0)
+
+
+async def test_with_several_sockets_the_first_that_answers_is_used_or_all_are_named(tmp_path: Path) -> None:
+    user, service = tmp_path / "user.sock", tmp_path / "service.sock"
+    src = SocketSource(user, service)
+    with pytest.raises(Unreachable, match=rf"{user}: no socket; {service}: no socket$"):
+        await src.call("status", 1.0)
+
+    async def handle(req: dict[str, Any]) -> dict[str, Any]:
+        return {"ok": True, "state": "idle"}
+
+    async with ApiServer(service, handle):
+        assert (await src.call("status", 1.0))["state"] == "idle"
+    assert src.label == str(service)
 
 
 async def test_stale_socket_file_is_refused(tmp_path: Path) -> None:
