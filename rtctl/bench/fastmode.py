@@ -30,7 +30,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from rtctl.compensation.cutscan import cut_geometry, raw_band_z_mm
+from rtctl.compensation.cutscan import path_raw_band_z_mm
 from rtctl.compensation.fem import PlateGeometry
 from rtctl.compensation.measure import analyse_cut
 from rtctl.examples import TOOL_DIAMETER_MM, thesis_cut_path
@@ -83,8 +83,7 @@ def realtime_config(seed: int, feed_scale: float, work: Path, cache_dir: Path | 
 
 def raw_band(t: float) -> tuple[float, float] | None:
     """The raw face below the cut, where the demo registers each milled scan (as a user would)."""
-    geo = PlateGeometry(t)
-    return raw_band_z_mm(cut_geometry(thesis_cut_path(DOC_MM), geo, TOOL_DIAMETER_MM / 2), geo)
+    return path_raw_band_z_mm(thesis_cut_path(DOC_MM), PlateGeometry(t), TOOL_DIAMETER_MM / 2)
 
 
 # ----- the two sides -----

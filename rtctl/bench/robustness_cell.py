@@ -25,11 +25,12 @@ from typing import Any
 import numpy as np
 
 from rtctl.compensation.cell import CellCompliance
-from rtctl.compensation.cutscan import cut_geometry, raw_band_z_mm
+from rtctl.compensation.cutscan import path_raw_band_z_mm
 from rtctl.compensation.measure import analyse_cut
 from rtctl.compensation.models import error_fraction, geometric_series_doc_mm
 from rtctl.compensation.pathout import compensated_path
 from rtctl.compensation.planner import PlanInputs
+from rtctl.compensation.uncertainty import within_interval
 from rtctl.demo.experiment_plans import PREDICTIVE, PlatePredictor, calibrate, thesis_plan
 from rtctl.demo.slotting import calibrated_coefficients, plan_inputs
 from rtctl.errors import RtctlError
@@ -71,9 +72,6 @@ class CutRow:
         imp = None
         if self.error_mm is not None and none_error_mm:
             imp = (1.0 - abs(self.error_mm) / abs(none_error_mm)) * 100.0
-        inside = None
-        if None not in (self.error_mm, self.predicted_mm, self.interval_mm):
-            inside = abs(self.error_mm - self.predicted_mm) <= self.interval_mm  # type: ignore[operator]
         return {
             "plan": self.plan,
             "programmed": self.programmed,
@@ -82,7 +80,7 @@ class CutRow:
             "predicted_mm": self.predicted_mm,
             "predicted_is_target": self.plan in TARGET_PLANS,
             "interval_mm": self.interval_mm,
-            "in_interval": inside,
+            "in_interval": within_interval(self.error_mm, self.predicted_mm, self.interval_mm),
             "note": self.note,
         }
 
@@ -107,8 +105,7 @@ class Plate:
         self.planed_pts = self.cell.scan(f"{self.name}-planed")
         self.cuts = 0
         # The raw face below the cut, which both scans see: the milled scan is registered there.
-        geo = self.grid.geometry
-        self.raw_band_z_mm = raw_band_z_mm(cut_geometry(self.nominal, geo, self.inputs.tool.radius_mm), geo)
+        self.raw_band_z_mm = path_raw_band_z_mm(self.nominal, self.grid.geometry, self.inputs.tool.radius_mm)
 
     def cut(self, path: ToolPath) -> tuple[float, float, FloatArray]:
         """(error mm, actual depth mm, milled scan) of ``path`` cut on the restored planed plate."""

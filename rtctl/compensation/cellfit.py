@@ -55,6 +55,7 @@ from rtctl.compensation.uncertainty import (
     LeaveOneOut,
     half_width_mm,
     model_form,
+    within_interval,
 )
 from rtctl.errors import CalibrationError, InputError, PointCloudError
 from rtctl.path import ToolPath
@@ -87,16 +88,17 @@ class CellFit:
 
     @property
     def prior_inside(self) -> bool | None:
-        if self.prior_predicted_mm is None or self.prior_interval_mm is None:
-            return None
-        return abs(self.measured_error_mm - self.prior_predicted_mm) <= self.prior_interval_mm
+        return within_interval(self.measured_error_mm, self.prior_predicted_mm, self.prior_interval_mm)
 
     def loo_inside(self) -> tuple[int, int]:
         """How many of the cuts' leave-one-out predictions held their measured error in the 90 %
         interval (each with its own parameter uncertainty and the model-form term)."""
         mf = self.cell.model_form
-        inside = sum(abs(x.error_mm) <= half_width_mm(x.sigma_param_mm, mf) for x in self.loo)
-        return int(inside), len(self.loo)
+        n_in = sum(
+            bool(within_interval(x.measured_error_mm, x.predicted_mm, half_width_mm(x.sigma_param_mm, mf)))
+            for x in self.loo
+        )
+        return int(n_in), len(self.loo)
 
     def as_dict(self) -> dict[str, Any]:
         inside, n = self.loo_inside()

@@ -139,6 +139,14 @@ def raw_band_z_mm(geo: CutGeometry, plate: PlateGeometry) -> tuple[float, float]
     return (geo.vise_z_mm + lo, geo.vise_z_mm + hi) if hi - lo >= 1.0 else None
 
 
+def path_raw_band_z_mm(
+    path: ToolPath, plate: PlateGeometry, tool_radius_mm: float
+) -> tuple[float, float] | None:
+    """The raw band (:func:`raw_band_z_mm`) below the cut ``path`` runs on ``plate``: where the
+    milled scan is registered onto the planed one (:func:`rtctl.compensation.measure.analyse_cut`)."""
+    return raw_band_z_mm(cut_geometry(path, plate, tool_radius_mm), plate)
+
+
 def check_on_plate(x_part: FloatArray, z_part: FloatArray, g: PlateGeometry, source: str) -> None:
     inside = (
         (x_part >= -5.0) & (x_part <= g.width_mm + 5.0) & (z_part >= -5.0) & (z_part <= g.height_mm + 5.0)

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rtctl.compensation.cell import PARAM_SCALE, PARAMS, CellCompliance
-from rtctl.compensation.uncertainty import LEVEL, half_width_mm, t_factor
+from rtctl.compensation.uncertainty import LEVEL, half_width_mm, t_factor, within_interval
 
 if TYPE_CHECKING:  # the plate's model pieces; predictive imports this module
     from rtctl.compensation.predictive import Plate
@@ -34,7 +34,7 @@ class Interval:
     notes: tuple[str, ...] = ()
 
     def inside(self, measured_mm: float) -> bool:
-        return abs(measured_mm - self.predicted_mm) <= self.interval_mm
+        return bool(within_interval(measured_mm, self.predicted_mm, self.interval_mm))
 
     def as_dict(self) -> dict[str, object]:
         return {

@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rtctl.compensation.models import error_fraction
-from rtctl.errors import PointCloudError
+from rtctl.errors import InputError, PointCloudError
 
 FloatArray = NDArray[np.float64]
 MIN_POINTS = 10
@@ -235,11 +235,24 @@ def register_on_band(
     distances from it are fitted (robustly) by ``a + c (x - xc)``: an offset and a tilt along the
     band; a tilt about the feed axis is not fitted (the band is short, the cut tall: see below).
     With fewer than :data:`MIN_BAND_POINTS` in either scan, or a band narrower along x than
-    ``min_width_mm``, the result is ``method = "none"`` with the reason.
+    ``min_width_mm``, the result is ``method = "none"`` with the reason.  A band that is not two
+    finite heights, low below high, or a scan that is not N x 3 points, is an InputError.
     """
     if raw_band_z_mm is None:
         return Registration("none", reason="no raw band given")
-    lo, hi = raw_band_z_mm
+    lo, hi = (float(v) for v in raw_band_z_mm)
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise InputError(
+            "the raw band must be two finite heights (mm, the scans' z), the low one first",
+            field="raw_band_z_mm",
+            value=raw_band_z_mm,
+        )
+    for name, pts in zip(sources, (planed_mm, milled_mm), strict=True):
+        shape = np.shape(pts)
+        if len(shape) != 2 or shape[1] != 3:
+            raise InputError(
+                "a scan must be N x 3 points (x, y, z mm)", source=name, field="points", value=shape
+            )
     pb = planed_mm[(planed_mm[:, 2] >= lo) & (planed_mm[:, 2] <= hi)]
     mb = milled_mm[(milled_mm[:, 2] >= lo) & (milled_mm[:, 2] <= hi)]
     for name, b in zip(sources, (pb, mb), strict=True):
@@ -324,8 +337,7 @@ def analyse_cut(
         if above.sum() >= MIN_POINTS:
             planed = planed[above]
     p = fit_plane(planed, sources[0])
-    if reg.method != "none":
-        assert reg.normal is not None
+    if reg.method != "none" and reg.normal is not None:  # a registration always carries its normal
         milled = milled - np.outer(reg.correction_mm(milled), reg.normal)
     m = fit_plane(milled, sources[1])
     depth = abs(float(p.normal @ (m.centroid_mm - p.centroid_mm)))

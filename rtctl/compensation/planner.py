@@ -158,14 +158,18 @@ def plan_model(inputs: PlanInputs, grid: ComplianceGrid | None = None) -> PlanRe
     doc = inputs.cut.radial_depth_mm
     if inputs.exclude_exit_columns < 0:
         raise InputError("must be >= 0", field="exclude_exit_columns", value=inputs.exclude_exit_columns)
-    grid = grid or compliance_grid(
-        geo,
-        mat.youngs_modulus_mpa,
-        mat.poisson_ratio,
-        contact_width_mm=eng.contact_width_mm,
-        mesh=inputs.mesh,
-        x_mm=None if inputs.x_mm is None else np.array(inputs.x_mm),
-        z_mm=None if inputs.z_mm is None else np.array(inputs.z_mm),
+    grid = (
+        grid
+        if grid is not None
+        else compliance_grid(
+            geo,
+            mat.youngs_modulus_mpa,
+            mat.poisson_ratio,
+            contact_width_mm=eng.contact_width_mm,
+            mesh=inputs.mesh,
+            x_mm=None if inputs.x_mm is None else np.array(inputs.x_mm),
+            z_mm=None if inputs.z_mm is None else np.array(inputs.z_mm),
+        )
     )
     t_fe = time.perf_counter()
     heights_tool = grid.z_mm - geo.cut_bottom_mm  # above the tool tip

@@ -71,6 +71,21 @@ def t_factor(dof: float, level: float = LEVEL) -> float:
     return float(student_t.ppf(0.5 + level / 2.0, dof))
 
 
+def within_interval(
+    measured_mm: float | None, predicted_mm: float | None, interval_mm: float | None
+) -> bool | None:
+    """Whether a measured error lies in a stated interval (``predicted_mm ± interval_mm``); None
+    when the cut was not measured or no interval was stated.  The one place this is decided
+    (:meth:`rtctl.compensation.intervals.Interval.inside` and every report's ``in_interval``).
+
+    >>> [within_interval(m, 0.04, 0.02) for m in (0.05, 0.07, None)]
+    [True, False, None]
+    """
+    if measured_mm is None or predicted_mm is None or interval_mm is None:
+        return None
+    return abs(measured_mm - predicted_mm) <= interval_mm
+
+
 def half_width_mm(sigma_param_mm: float, mf: ModelForm, level: float = LEVEL) -> float:
     return t_factor(mf.dof, level) * math.sqrt(sigma_param_mm**2 + mf.sigma_mm**2)
 
@@ -209,11 +224,13 @@ def track_record(cuts: list[CutRecord], scale: tuple[float, float], mf: ModelFor
     the interval the cell gave before it was cut) and leave-one-cut-out."""
     before = [c for c in cuts if c.prior_predicted_mm is not None and c.prior_interval_mm is not None]
     inside_before = sum(
-        abs(c.measured_error_mm - (c.prior_predicted_mm or 0.0)) <= (c.prior_interval_mm or 0.0)
-        for c in before
+        bool(within_interval(c.measured_error_mm, c.prior_predicted_mm, c.prior_interval_mm)) for c in before
     )
     loo = leave_one_out(cuts, scale, mf.sigma_mm)
-    inside_loo = sum(abs(x.error_mm) <= half_width_mm(x.sigma_param_mm, mf) for x in loo)
+    inside_loo = sum(
+        bool(within_interval(x.measured_error_mm, x.predicted_mm, half_width_mm(x.sigma_param_mm, mf)))
+        for x in loo
+    )
     return {
         "level": LEVEL,
         "cuts": len(cuts),

@@ -30,13 +30,14 @@ from typing import Any, TypeVar
 import numpy as np
 
 from rtctl.compensation.cell import CellCompliance, load_cell
-from rtctl.compensation.cutscan import cut_geometry, raw_band_z_mm
+from rtctl.compensation.cutscan import path_raw_band_z_mm
 from rtctl.compensation.materials import CuttingCoefficients
 from rtctl.compensation.measure import analyse_cut, load_point_cloud
 from rtctl.compensation.models import error_fraction, geometric_series_doc_mm
 from rtctl.compensation.pathout import compensated_path
 from rtctl.compensation.planner import PlanInputs
 from rtctl.compensation.tooling import CutConditions
+from rtctl.compensation.uncertainty import within_interval
 from rtctl.demo.experiment_plans import PREDICTIVE, PlatePredictor, calibrate, thesis_plan
 from rtctl.errors import RtctlError
 from rtctl.examples import PLATE_X_MM, TIP_Z_MM, TOOL_DOWN_ABC_DEG, thesis_cut_path
@@ -144,9 +145,7 @@ class Cut:
 
     @property
     def in_interval(self) -> bool | None:
-        if None in (self.error_mm, self.predicted_error_mm, self.predicted_interval_mm):
-            return None
-        return abs(self.error_mm - self.predicted_error_mm) <= self.predicted_interval_mm  # type: ignore[operator]
+        return within_interval(self.error_mm, self.predicted_error_mm, self.predicted_interval_mm)
 
     @property
     def method(self) -> str:
@@ -544,7 +543,7 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
         planed = s.scan(f"planed-{t:g}mm")
         planed_pts = load_point_cloud(planed)
         # The raw face below the cut, which every scan sees: each milled scan is registered there.
-        raw_band = raw_band_z_mm(cut_geometry(nominal, grid.geometry, inputs.tool.radius_mm), grid.geometry)
+        raw_band = path_raw_band_z_mm(nominal, grid.geometry, inputs.tool.radius_mm)
 
         def cut(
             strategy: str, doc: float | None, tilt: float = 0.0, note: str = "", path: ToolPath | None = None

@@ -8,8 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rtctl.compensation.measure import analyse_cut, fit_plane, load_point_cloud, parse_point_cloud
-from rtctl.errors import PointCloudError
+from rtctl.compensation.measure import (
+    analyse_cut,
+    fit_plane,
+    load_point_cloud,
+    parse_point_cloud,
+    register_on_band,
+)
+from rtctl.errors import InputError, PointCloudError
 
 EXAMPLES = Path(__file__).resolve().parents[3] / "examples" / "planner"
 
@@ -127,6 +133,28 @@ def test_registration_on_the_raw_band_removes_a_known_offset_and_does_not_extrap
     # A scan of the cut band only: nothing to register on, and it says so.
     none = analyse_cut(planed, milled[milled[:, 2] > 11], 1.0, raw_band_z_mm=(0.5, 8.5))
     assert none.registration.method == "none" and "too few" in none.registration.reason
+
+
+@pytest.mark.parametrize(
+    ("band", "scan", "field"),
+    [
+        ((8.5, 0.5), "planed", "raw_band_z_mm"),  # high first
+        ((0.5, float("nan")), "planed", "raw_band_z_mm"),
+        ((0.5, 8.5), "milled", "points"),  # the milled scan is not N x 3
+    ],
+)
+def test_register_on_band_refuses_a_bad_band_or_scan_by_name(
+    band: tuple[float, float], scan: str, field: str
+) -> None:
+    planed = _band_scan(0.0, 0.0, 0.0, 1)
+    milled = _band_scan(0.85, 0.025, 0.0, 2)
+    if field == "points":
+        milled = milled[:, :2]
+    with pytest.raises(InputError) as exc:
+        register_on_band(planed, milled, band, sources=("planed", "milled"))
+    assert exc.value.field == field
+    if field == "points":
+        assert exc.value.source == scan
 
 
 def test_a_noisy_band_does_not_tilt_the_measured_face() -> None:
