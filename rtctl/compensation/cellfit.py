@@ -95,7 +95,11 @@ class CellFit:
         interval (each with its own parameter uncertainty and the model-form term)."""
         mf = self.cell.model_form
         n_in = sum(
-            bool(within_interval(x.measured_error_mm, x.predicted_mm, half_width_mm(x.sigma_param_mm, mf)))
+            bool(
+                within_interval(
+                    x.measured_error_mm, x.predicted_mm, half_width_mm(x.sigma_param_mm, mf, x.deflection_mm)
+                )
+            )
             for x in self.loo
         )
         return int(n_in), len(self.loo)
@@ -134,7 +138,7 @@ class CellFit:
                     "thickness_mm": x.thickness_mm,
                     "measured_mm": x.measured_error_mm,
                     "predicted_mm": x.predicted_mm,
-                    "interval_mm": half_width_mm(x.sigma_param_mm, self.cell.model_form),
+                    "interval_mm": half_width_mm(x.sigma_param_mm, self.cell.model_form, x.deflection_mm),
                 }
                 for x in self.loo
             ],
@@ -288,7 +292,10 @@ def fit_cell(
     # cut-to-cut scatter, what the model lacks): an error the bins share, which the fit passes on
     # to the parameters by ``a = Jᵀ v / s²`` (v: the bins' weights).  Covariance of the estimate
     # (prior included): A⁻¹ (H + σ_m² a aᵀ + Λ0) A⁻¹ with A = H + Λ0.
-    sig_m = (prior.model_form if prior is not None else PRIOR).sigma_mm
+    # The wall's give in this cut (programmed - predicted depth, bin-weighted): the model-form term
+    # grows with it.
+    deflection = float(w @ prog_at - w @ predicted(u))
+    sig_m = (prior.model_form if prior is not None else PRIOR).sigma_at(deflection)
     a_off = jac.T @ weight / s2
     cov_scan = np.linalg.inv(info + lam0)  # identified is what the scan's scatter pins down
     cov = cov_scan @ (info + sig_m**2 * np.outer(a_off, a_off) + lam0) @ cov_scan
@@ -332,7 +339,7 @@ def fit_cell(
         assert prior.covariance is not None
         prior_pred = float(base.desired_doc_mm - w @ predicted(u0))
         sp = float(grad_phys @ np.array(prior.covariance) @ grad_phys)
-        prior_half = half_width_mm(math.sqrt(max(sp, 0.0)), prior.model_form)
+        prior_half = half_width_mm(math.sqrt(max(sp, 0.0)), prior.model_form, deflection)
     record = CutRecord(
         thickness_mm=float(thickness_mm if thickness_mm is not None else g.thickness_mm),
         milled=sources[1],
@@ -345,6 +352,7 @@ def fit_cell(
         offset_information=(float(off_phys[0]), float(off_phys[1])),
         prior_predicted_mm=prior_pred,
         prior_interval_mm=prior_half,
+        deflection_mm=deflection,
     )
     cuts = [*(prior.cuts if prior is not None else ()), record]
     mf, loo = model_form(cuts, (SCALE[PARAMS[0]], SCALE[PARAMS[1]]))
@@ -373,7 +381,7 @@ def fit_cell(
         prior_predicted_mm=prior_pred,
         prior_interval_mm=prior_half,
         loo=loo,
-        interval_mm=half_width_mm(math.sqrt(max(float(grad_phys @ full @ grad_phys), 0.0)), mf),
+        interval_mm=half_width_mm(math.sqrt(max(float(grad_phys @ full @ grad_phys), 0.0)), mf, deflection),
     )
 
 
