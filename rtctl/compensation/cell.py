@@ -232,23 +232,14 @@ def _covariance(v: Any, source: str) -> Covariance:
 def _model_form(v: Any, source: str) -> ModelForm:
     if not isinstance(v, dict):
         raise InputError("[model_form] must be a table", source=source, field="model_form")
-    unknown = sorted(set(v) - {"sigma_mm", "sigma_rel", "dof", "n_cuts", "source"})
+    unknown = sorted(set(v) - {"sigma_mm", "dof", "n_cuts", "source"})
     if unknown:
         raise InputError("unknown key", source=source, field=f"model_form.{unknown[0]}")
-    # A file written before the relative term was kept has none: it takes the prior's (it learned
-    # nothing about it).
-    v = {"sigma_rel": PRIOR.sigma_rel, **v}
-    for k, lo in (("sigma_mm", 0.0), ("sigma_rel", 0.0), ("dof", 1e-9)):
+    for k, lo in (("sigma_mm", 0.0), ("dof", 1e-9)):
         x = v.get(k)
         if not (isinstance(x, int | float) and math.isfinite(x) and x >= lo):
             raise InputError(f"must be a number >= {lo:g}", source=source, field=f"model_form.{k}", value=x)
-    return ModelForm(
-        float(v["sigma_mm"]),
-        float(v["dof"]),
-        int(v.get("n_cuts", 0)),
-        str(v.get("source", "")),
-        float(v["sigma_rel"]),
-    )
+    return ModelForm(float(v["sigma_mm"]), float(v["dof"]), int(v.get("n_cuts", 0)), str(v.get("source", "")))
 
 
 def _cuts(v: Any, source: str) -> tuple[CutRecord, ...]:

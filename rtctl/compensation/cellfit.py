@@ -95,11 +95,7 @@ class CellFit:
         interval (each with its own parameter uncertainty and the model-form term)."""
         mf = self.cell.model_form
         n_in = sum(
-            bool(
-                within_interval(
-                    x.measured_error_mm, x.predicted_mm, half_width_mm(x.sigma_param_mm, mf, x.deflection_mm)
-                )
-            )
+            bool(within_interval(x.measured_error_mm, x.predicted_mm, half_width_mm(x.sigma_param_mm, mf)))
             for x in self.loo
         )
         return int(n_in), len(self.loo)
@@ -138,7 +134,7 @@ class CellFit:
                     "thickness_mm": x.thickness_mm,
                     "measured_mm": x.measured_error_mm,
                     "predicted_mm": x.predicted_mm,
-                    "interval_mm": half_width_mm(x.sigma_param_mm, self.cell.model_form, x.deflection_mm),
+                    "interval_mm": half_width_mm(x.sigma_param_mm, self.cell.model_form),
                 }
                 for x in self.loo
             ],
@@ -292,10 +288,7 @@ def fit_cell(
     # cut-to-cut scatter, what the model lacks): an error the bins share, which the fit passes on
     # to the parameters by ``a = Jᵀ v / s²`` (v: the bins' weights).  Covariance of the estimate
     # (prior included): A⁻¹ (H + σ_m² a aᵀ + Λ0) A⁻¹ with A = H + Λ0.
-    # The wall's give in this cut (programmed - predicted depth, bin-weighted): the model-form term
-    # grows with it.
-    deflection = float(w @ prog_at - w @ predicted(u))
-    sig_m = (prior.model_form if prior is not None else PRIOR).sigma_at(deflection)
+    sig_m = (prior.model_form if prior is not None else PRIOR).sigma_mm
     a_off = jac.T @ weight / s2
     cov_scan = np.linalg.inv(info + lam0)  # identified is what the scan's scatter pins down
     cov = cov_scan @ (info + sig_m**2 * np.outer(a_off, a_off) + lam0) @ cov_scan
@@ -339,7 +332,7 @@ def fit_cell(
         assert prior.covariance is not None
         prior_pred = float(base.desired_doc_mm - w @ predicted(u0))
         sp = float(grad_phys @ np.array(prior.covariance) @ grad_phys)
-        prior_half = half_width_mm(math.sqrt(max(sp, 0.0)), prior.model_form, deflection)
+        prior_half = half_width_mm(math.sqrt(max(sp, 0.0)), prior.model_form)
     record = CutRecord(
         thickness_mm=float(thickness_mm if thickness_mm is not None else g.thickness_mm),
         milled=sources[1],
@@ -352,7 +345,6 @@ def fit_cell(
         offset_information=(float(off_phys[0]), float(off_phys[1])),
         prior_predicted_mm=prior_pred,
         prior_interval_mm=prior_half,
-        deflection_mm=deflection,
     )
     cuts = [*(prior.cuts if prior is not None else ()), record]
     mf, loo = model_form(cuts, (SCALE[PARAMS[0]], SCALE[PARAMS[1]]))
@@ -381,7 +373,7 @@ def fit_cell(
         prior_predicted_mm=prior_pred,
         prior_interval_mm=prior_half,
         loo=loo,
-        interval_mm=half_width_mm(math.sqrt(max(float(grad_phys @ full @ grad_phys), 0.0)), mf, deflection),
+        interval_mm=half_width_mm(math.sqrt(max(float(grad_phys @ full @ grad_phys), 0.0)), mf),
     )
 
 

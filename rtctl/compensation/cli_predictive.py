@@ -216,10 +216,7 @@ def run_calibrate_cell(args: argparse.Namespace, inputs: PlanInputs) -> int:
         + ", ".join(f"{k} {v:.4f} mm" for k, v in fit.effect_sigma_mm.items())
     )
     mf = c.model_form
-    print(
-        f"  model-form term {mf.sigma_mm:.4f} mm + {mf.sigma_rel:.3f} x the predicted deflection "
-        f"({mf.dof:g} dof): {mf.source}"
-    )
+    print(f"  model-form term {mf.sigma_mm:.4f} mm ({mf.dof:g} dof): {mf.source}")
     print(f"  measured errors: {track_record_text(cell_track_record(c))}")
     for note in fit.notes:
         print(f"  note: {note}")

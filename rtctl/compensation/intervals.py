@@ -32,7 +32,6 @@ class Interval:
     dof: float
     level: float = LEVEL
     notes: tuple[str, ...] = ()
-    deflection_mm: float = 0.0  # the wall's predicted face-mean give, which the model-form term scales with
 
     def inside(self, measured_mm: float) -> bool:
         return bool(within_interval(measured_mm, self.predicted_mm, self.interval_mm))
@@ -44,7 +43,6 @@ class Interval:
             "level": self.level,
             "sigma_param_mm": self.sigma_param_mm,
             "sigma_model_mm": self.sigma_model_mm,
-            "deflection_mm": self.deflection_mm,
             "t_factor": t_factor(self.dof, self.level),
             "dof": self.dof,
             "notes": list(self.notes),
@@ -66,17 +64,12 @@ def error_interval(
 ) -> Interval:
     """The 90 % interval of the face-mean error a cut programmed so will measure: the cell's
     covariance carried by the error's gradient (central differences, two equilibria per
-    parameter), and the cell's model-form term at this path's predicted deflection."""
+    parameter), and the cell's model-form term."""
 
     def err(c: CellCompliance) -> float:
         return plate.model(c, base_programmed_mm).predict(programmed_mm).stats.error_mm
 
-    # The wall's predicted give for this path (face mean over the scanned region): the model-form
-    # term grows with it (uncertainty module docstring).
-    model = plate.model(cell, base_programmed_mm)
-    pred = model.predict(programmed_mm)
-    deflection = float(model.sample(pred.deflection_mm).mean())
-    e0 = pred.stats.error_mm if predicted_mm is None else predicted_mm
+    e0 = err(cell) if predicted_mm is None else predicted_mm
     notes: list[str] = []
     var = 0.0
     if cell.covariance is None:
@@ -94,13 +87,4 @@ def error_interval(
         var = float(grad @ cov @ grad)
     sp = math.sqrt(max(var, 0.0))
     mf = cell.model_form
-    return Interval(
-        e0,
-        half_width_mm(sp, mf, deflection),
-        sp,
-        mf.sigma_at(deflection),
-        mf.dof,
-        LEVEL,
-        tuple(notes),
-        deflection,
-    )
+    return Interval(e0, half_width_mm(sp, mf), sp, mf.sigma_mm, mf.dof, LEVEL, tuple(notes))

@@ -7,18 +7,12 @@ A prediction of the face-mean error ``E`` (nominal - mean depth, mm) is uncertai
   ``σ_θ² = gᵀ Σ g``;
 * **the model's form**: everything the planner's model of the cell does not contain (a fixture
   that is not a hinge at the jaws, a force law that is not linear in the chip, runout, the stock's
-  tolerances, the scans' registration and cut-to-cut scatter).  Part of it is absolute (the scans'
-  registration, cut-to-cut scatter) and part grows with the wall's give (a force that is off by a
-  share bends the wall by that share more or less): its variance for a cut whose predicted
-  face-mean deflection is ``δ`` is ``σ_m² = σ_a² + (σ_rel δ)²``.  Both are estimated from the
-  cell's own cuts by leave-one-cut-out: refit the cell without cut ``j`` (in the linearised
-  information form every cut is kept in, :class:`CutRecord`), predict cut ``j``; its error
-  ``e_j`` is the sum of a parameter part (variance ``σ_θ,j²``, known), an absolute and a relative
-  model-form part.  The two variances are found by EM: the expected square of each part given
-  ``e_j`` (``V - V²/V_j + (V e_j / V_j)²`` for a part of variance ``V``, total ``V_j``) pooled with a
-  documented prior (scaled-inverse-χ² on the variance),
-  ``σ_a² = (ν0 σ0² + Σ_j E[u_j²]) / (ν0 + n)`` and likewise ``σ_rel²`` per unit deflection², iterated
-  to a fixed point.  A cut with no give tells nothing about ``σ_rel``, which stays at its prior.
+  tolerances, the scans' registration and cut-to-cut scatter).  Its standard deviation ``σ_m`` is
+  estimated from the cell's own cuts by leave-one-cut-out: refit the cell without cut ``j`` (in
+  the linearised information form every cut is kept in, :class:`CutRecord`), predict cut ``j``,
+  and take what the parameters' uncertainty does not explain, ``e_j² - σ_θ,j²``.  These are pooled
+  with a documented prior worth :data:`PRIOR_DOF` cuts (a scaled-inverse-χ² prior on the variance):
+  ``σ_m² = (ν0 σ0² + Σ_j max(0, e_j² - σ_θ,j²)) / (ν0 + n)``.
 
 The prior, ``σ0`` = :data:`PRIOR_SIGMA_MM`: the thesis's four uncompensated cuts (table 3.1:
 0.15 / 0.17 / 0.22 / 0.27 mm at 6 / 5 / 4 / 3 mm) against this planner's predictions for them
@@ -26,23 +20,17 @@ The prior, ``σ0`` = :data:`PRIOR_SIGMA_MM`: the thesis's four uncompensated cut
 one constant fitted, as the cell's translational term does: residual RMS 0.0128 mm on 3 degrees of
 freedom.  With one cut it is all the planner has; it weighs as three cuts against the cell's own.
 
-The relative prior, ``ρ0`` = :data:`PRIOR_REL`: the thesis's data-driven compensation (table 4.8:
-73-94 % of the uncompensated error removed, eps measured on the same plate's own cut) still misses
-the wall's give by 6-27 %, so a deflection predicted by any model of the cell is off by a share of
-that order; 0.27 as the upper end of a 90 % range gives a standard deviation of ~0.15.  It is weak
-(:data:`PRIOR_REL_DOF`, one cut's worth): a cell's own cuts at several thicknesses outweigh it.
-
 The interval: half-width ``t(0.95, ν) · sqrt(σ_θ² + σ_m²)``, ``ν = ν0 + n`` (Student's t: the
 model-form variance is itself estimated from few cuts), nominal level 90 %.
 
->>> round(half_width_mm(0.0, ModelForm(PRIOR_SIGMA_MM, PRIOR_DOF, 0, "prior"), 0.0), 4)
+>>> round(half_width_mm(0.0, ModelForm(PRIOR_SIGMA_MM, PRIOR_DOF, 0, "prior")), 4)
 0.0301
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -57,43 +45,21 @@ PRIOR_SOURCE = (
     "prior: thesis table 3.1 (4 uncompensated cuts, 6-3 mm) against the planner's predictions, one "
     "constant fitted: residual RMS 0.0128 mm, 3 dof (docs/planner-vs-thesis.md)"
 )
-PRIOR_REL = 0.15
-PRIOR_REL_DOF = 1.0
-PRIOR_REL_SOURCE = (
-    "relative prior: thesis table 4.8 (data-driven compensation leaves 6-27 % of the wall's give): "
-    "0.15 of the predicted deflection, 1 dof"
-)
 COND_MAX = 1e10  # a leave-one-out information matrix worse than this cannot predict the cut left out
 
 
 @dataclass(frozen=True)
 class ModelForm:
-    sigma_mm: float  # the absolute term σ_a
+    sigma_mm: float
     dof: float
     n_cuts: int  # cuts whose leave-one-out error entered
     source: str
-    sigma_rel: float = 0.0  # the relative term: σ_rel × the cut's predicted face-mean deflection
-
-    def sigma_at(self, deflection_mm: float) -> float:
-        """The model-form standard deviation of a cut whose predicted face-mean deflection is
-        ``deflection_mm``.
-
-        >>> round(ModelForm(0.01, 3.0, 0, "", 0.1).sigma_at(0.2), 4)
-        0.0224
-        """
-        return math.hypot(self.sigma_mm, self.sigma_rel * deflection_mm)
 
     def as_dict(self) -> dict[str, Any]:
-        return {
-            "sigma_mm": self.sigma_mm,
-            "sigma_rel": self.sigma_rel,
-            "dof": self.dof,
-            "n_cuts": self.n_cuts,
-            "source": self.source,
-        }
+        return {"sigma_mm": self.sigma_mm, "dof": self.dof, "n_cuts": self.n_cuts, "source": self.source}
 
 
-PRIOR = ModelForm(PRIOR_SIGMA_MM, PRIOR_DOF, 0, f"{PRIOR_SOURCE}; {PRIOR_REL_SOURCE}", PRIOR_REL)
+PRIOR = ModelForm(PRIOR_SIGMA_MM, PRIOR_DOF, 0, PRIOR_SOURCE)
 
 
 def t_factor(dof: float, level: float = LEVEL) -> float:
@@ -120,9 +86,8 @@ def within_interval(
     return abs(measured_mm - predicted_mm) <= interval_mm
 
 
-def half_width_mm(sigma_param_mm: float, mf: ModelForm, deflection_mm: float, level: float = LEVEL) -> float:
-    """Half-width of the interval of a cut whose predicted face-mean deflection is ``deflection_mm``."""
-    return t_factor(mf.dof, level) * math.hypot(sigma_param_mm, mf.sigma_at(deflection_mm))
+def half_width_mm(sigma_param_mm: float, mf: ModelForm, level: float = LEVEL) -> float:
+    return t_factor(mf.dof, level) * math.sqrt(sigma_param_mm**2 + mf.sigma_mm**2)
 
 
 @dataclass(frozen=True)
@@ -144,13 +109,6 @@ class CutRecord:
     offset_information: tuple[float, float] = (0.0, 0.0)  # Jᵀv/s²: how a whole-face offset moves θ
     prior_predicted_mm: float | None = None  # what the cell before this cut predicted for it
     prior_interval_mm: float | None = None
-    deflection_mm: float | None = None  # predicted face-mean deflection (programmed - predicted depth)
-
-    @property
-    def deflection(self) -> float:
-        """The cut's predicted deflection; a file written before it was kept gives its predicted
-        error, which is the deflection of an uncompensated cut (programmed = nominal)."""
-        return self.predicted_error_mm if self.deflection_mm is None else self.deflection_mm
 
     def as_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {
@@ -167,8 +125,6 @@ class CutRecord:
         if self.prior_predicted_mm is not None:
             d["prior_predicted_mm"] = self.prior_predicted_mm
             d["prior_interval_mm"] = self.prior_interval_mm
-        if self.deflection_mm is not None:
-            d["deflection_mm"] = self.deflection_mm
         return d
 
     @staticmethod
@@ -191,7 +147,6 @@ class CutRecord:
             ),
             None if d.get("prior_predicted_mm") is None else float(d["prior_predicted_mm"]),
             None if d.get("prior_interval_mm") is None else float(d["prior_interval_mm"]),
-            None if d.get("deflection_mm") is None else float(d["deflection_mm"]),
         )
 
 
@@ -202,7 +157,6 @@ class LeaveOneOut:
     measured_error_mm: float
     predicted_mm: float  # by the cell fitted on the other cuts
     sigma_param_mm: float
-    deflection_mm: float
 
     @property
     def error_mm(self) -> float:
@@ -219,18 +173,17 @@ def _inverse_scaled(h: FloatArray, scale: FloatArray) -> FloatArray | None:
     return np.asarray(d @ np.linalg.inv(hs) @ d)
 
 
-def leave_one_out(cuts: list[CutRecord], scale: tuple[float, float], mf: ModelForm) -> list[LeaveOneOut]:
+def leave_one_out(cuts: list[CutRecord], scale: tuple[float, float], sigma_m_mm: float) -> list[LeaveOneOut]:
     """Each cut predicted by the cell of the others (linearised least squares over their
-    information; the parameters' covariance carries the others' model-form term ``mf``, each at
-    its own deflection, as the fit does); cuts the others cannot predict (too little information
-    left) are skipped."""
+    information; the parameters' covariance carries the others' model-form term ``sigma_m_mm``
+    as the fit does); cuts the others cannot predict (too little information left) are skipped."""
     if len(cuts) < 2:
         return []
     sc = np.asarray(scale, float)
     hs = [np.asarray(c.information, float) for c in cuts]
     es = [np.asarray(c.eta, float) for c in cuts]
     bs = [
-        h + mf.sigma_at(c.deflection) ** 2 * np.outer(c.offset_information, c.offset_information)
+        h + sigma_m_mm**2 * np.outer(c.offset_information, c.offset_information)
         for h, c in zip(hs, cuts, strict=True)
     ]
     h_all, e_all, b_all = sum(hs), sum(es), sum(bs)
@@ -244,70 +197,26 @@ def leave_one_out(cuts: list[CutRecord], scale: tuple[float, float], mf: ModelFo
         g = np.asarray(c.gradient_mm, float)
         pred = c.predicted_error_mm + float(g @ (theta - np.asarray(c.params_at, float)))
         out.append(
-            LeaveOneOut(
-                j, c.thickness_mm, c.measured_error_mm, pred, math.sqrt(max(0.0, g @ cov @ g)), c.deflection
-            )
+            LeaveOneOut(j, c.thickness_mm, c.measured_error_mm, pred, math.sqrt(max(0.0, g @ cov @ g)))
         )
     return out
 
 
 def model_form(cuts: list[CutRecord], scale: tuple[float, float]) -> tuple[ModelForm, list[LeaveOneOut]]:
-    """The pooled model-form terms (module docstring) and the leave-one-out predictions they rest
-    on.  The leave-one-out covariances and the shares depend on the terms themselves: fixed-point
-    steps settle them."""
-    mf, loo = PRIOR, []
-    for _ in range(500):
-        loo = leave_one_out(cuts, scale, mf)
-        va, vr = pool_model_form(
-            [x.error_mm for x in loo],
-            [x.sigma_param_mm for x in loo],
-            [x.deflection_mm for x in loo],
-            mf.sigma_mm**2,
-            mf.sigma_rel**2,
-        )
-        new = replace(mf, sigma_mm=math.sqrt(va), sigma_rel=math.sqrt(vr))
-        done = abs(new.sigma_mm - mf.sigma_mm) < 1e-7 and abs(new.sigma_rel - mf.sigma_rel) < 1e-6
-        mf = new
-        if done:
+    """The pooled model-form term (module docstring) and the leave-one-out predictions it rests on.
+    The leave-one-out covariances depend on the term itself: a few fixed-point steps settle it."""
+    sigma, loo = PRIOR_SIGMA_MM, []
+    for _ in range(20):
+        loo = leave_one_out(cuts, scale, sigma)
+        excess = sum(max(0.0, x.error_mm**2 - x.sigma_param_mm**2) for x in loo)
+        new = math.sqrt((PRIOR_DOF * PRIOR_SIGMA_MM**2 + excess) / (PRIOR_DOF + len(loo)))
+        if abs(new - sigma) < 1e-7:
             break
+        sigma = new
     if not loo:
         return PRIOR, loo
-    src = (
-        f"leave-one-cut-out over {len(loo)} of {len(cuts)} cuts, pooled with the {PRIOR_SOURCE}; "
-        f"and the {PRIOR_REL_SOURCE}"
-    )
-    return ModelForm(mf.sigma_mm, PRIOR_DOF + len(loo), len(loo), src, mf.sigma_rel), loo
-
-
-def pool_model_form(
-    error_mm: list[float],
-    sigma_param_mm: list[float],
-    deflection_mm: list[float],
-    var_abs_mm2: float,
-    var_rel: float,
-) -> tuple[float, float]:
-    """One EM step of the pooling (module docstring): each cut's leave-one-out error ``e_j`` is the
-    sum of a parameter part (variance ``σ_θ,j²``, known), an absolute and a relative model-form
-    part; the expected square of each model-form part given ``e_j`` is pooled with its prior.
-    Returns (σ_a², σ_rel²).
-
-    >>> va, vr = pool_model_form([], [], [], 1.0, 1.0)   # no cuts: the priors
-    >>> round(va ** 0.5, 4), round(vr ** 0.5, 3)
-    (0.0128, 0.15)
-    """
-    num_a, num_r = PRIOR_DOF * PRIOR_SIGMA_MM**2, PRIOR_REL_DOF * PRIOR_REL**2
-    n = 0
-    for e, sp, d in zip(error_mm, sigma_param_mm, deflection_mm, strict=True):
-        w = var_rel * d * d
-        v = sp * sp + var_abs_mm2 + w
-        if v <= 0:
-            continue
-        n += 1
-        num_a += var_abs_mm2 - var_abs_mm2**2 / v + (var_abs_mm2 * e / v) ** 2
-        # the relative part's expected square, per unit deflection²; a cut with no give tells
-        # nothing about it (its expectation is the current value)
-        num_r += var_rel * (1.0 - w / v) + (var_rel * d * e / v) ** 2
-    return num_a / (PRIOR_DOF + n), num_r / (PRIOR_REL_DOF + n)
+    src = f"leave-one-cut-out over {len(loo)} of {len(cuts)} cuts, pooled with the {PRIOR_SOURCE}"
+    return ModelForm(sigma, PRIOR_DOF + len(loo), len(loo), src), loo
 
 
 def track_record(cuts: list[CutRecord], scale: tuple[float, float], mf: ModelForm) -> dict[str, Any]:
@@ -317,13 +226,9 @@ def track_record(cuts: list[CutRecord], scale: tuple[float, float], mf: ModelFor
     inside_before = sum(
         bool(within_interval(c.measured_error_mm, c.prior_predicted_mm, c.prior_interval_mm)) for c in before
     )
-    loo = leave_one_out(cuts, scale, mf)
+    loo = leave_one_out(cuts, scale, mf.sigma_mm)
     inside_loo = sum(
-        bool(
-            within_interval(
-                x.measured_error_mm, x.predicted_mm, half_width_mm(x.sigma_param_mm, mf, x.deflection_mm)
-            )
-        )
+        bool(within_interval(x.measured_error_mm, x.predicted_mm, half_width_mm(x.sigma_param_mm, mf)))
         for x in loo
     )
     return {

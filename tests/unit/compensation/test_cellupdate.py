@@ -22,7 +22,7 @@ from rtctl.compensation.cutscan import CutGeometry, planed_face, programmed_dept
 from rtctl.compensation.pathout import compensated_path
 from rtctl.compensation.planner import PlanInputs, PlanResult
 from rtctl.compensation.predictive import Plate, build_plate, plate_keys
-from rtctl.compensation.uncertainty import PRIOR_REL, PRIOR_SIGMA_MM, t_factor
+from rtctl.compensation.uncertainty import PRIOR_SIGMA_MM, t_factor
 from rtctl.demo.experiment_plans import PlatePredictor
 from rtctl.errors import InputError, PointCloudError
 from rtctl.examples import TIP_Z_MM, thesis_cut_path
@@ -207,10 +207,7 @@ def test_the_model_form_term_is_learned_from_the_cells_own_cuts(plate: Plate) ->
     cell: CellCompliance = run_cell.last  # type: ignore[attr-defined]
     mf = cell.model_form
     assert mf.n_cuts >= 8 and mf.dof == 3 + mf.n_cuts
-    # Cuts of one wall do not tell the absolute from the relative term apart; what they teach is the
-    # total at their give: the prior said sqrt(0.0128^2 + (0.15 delta)^2), the cuts say ~0.03.
-    delta = float(np.mean([c.deflection for c in cell.cuts]))
-    assert 0.018 < mf.sigma_at(delta) < 0.045, (mf, delta)
+    assert 0.018 < mf.sigma_mm < 0.045  # the prior said 0.0128; the cuts say ~0.03
     assert "leave-one-cut-out" in mf.source
 
 
@@ -235,8 +232,7 @@ def test_predictor_gives_every_path_an_interval_and_the_plans_a_target(plate: Pl
     path = compensated_path(thesis_cut_path(1.0), static_y_mm=0.1)
     st = pred.predict(path)
     iv = st.interval
-    assert iv.sigma_param_mm > 0 and iv.deflection_mm > 0.05
-    assert iv.sigma_model_mm == pytest.approx(math.hypot(PRIOR_SIGMA_MM, PRIOR_REL * iv.deflection_mm))
+    assert iv.sigma_param_mm > 0 and iv.sigma_model_mm == PRIOR_SIGMA_MM
     assert st.interval_mm == pytest.approx(t_factor(3.0) * math.hypot(iv.sigma_param_mm, iv.sigma_model_mm))
     # The same cell's scan of that cut (no model-form error): inside.
     _, milled2 = cut_scans(plate, TRUE, path, rng)
