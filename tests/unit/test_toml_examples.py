@@ -33,7 +33,10 @@ def examples() -> list[tuple[str, str]]:
         for m in BLOCK.finditer(text):
             line = text.count("\n", 0, m.start()) + 1
             found.append((f"{page.relative_to(REPO)}:{line}", m.group(1)))
-    for shipped in sorted((REPO / "systemd").glob("*.toml.example")):
+    for shipped in [
+        *sorted((REPO / "systemd").glob("*.toml.example")),
+        *sorted((REPO / "examples").glob("*.toml")),
+    ]:
         found.append((str(shipped.relative_to(REPO)), shipped.read_text(encoding="utf-8")))
     return found
 
@@ -64,3 +67,13 @@ def test_the_shipped_cell_config_documents_every_key_it_sets() -> None:
     dirs = resolve(cfg, None, {"STATE_DIRECTORY": "/var/lib/rtctl", "INVOCATION_ID": "1"}, Path("/"))
     assert dirs.recordings == Path("/var/lib/rtctl/recordings")
     assert dirs.paths == (Path("/var/lib/rtctl/paths"),)
+
+
+def test_the_twins_example_config_says_what_the_test_harness_says_of_its_frames() -> None:
+    """README's two-terminal run and the HIL harness start the same twin with the same frames."""
+    import tomllib
+
+    from rtctl.testing.procs import TWIN_FRAMES
+
+    twin = tomllib.loads((REPO / "examples" / "twin.toml").read_text(encoding="utf-8"))
+    assert twin["frames"]["calibrated_by"] == TWIN_FRAMES
