@@ -81,6 +81,21 @@ class Prepared:
     step: Step  # the cycle's state, row and increment, adopted if the reply is sent
 
 
+Check = Callable[[], str | None]  # None: fine; else why not
+
+
+@dataclass(frozen=True)
+class Interlocks:
+    """What else refuses a start or holds a cut (the recorder, the spindle), given to the
+    controller when it is built (rtctl/runtime/daemon.py); the checks run between cycles' inputs
+    (rtctl/runtime/inputs.py), never inside the step."""
+
+    preconditions: tuple[Check, ...] = ()  # start checks: the recorder works, the spindle may start
+    hold: tuple[Check, ...] = ()  # mid-cut checks whose reason holds the robot
+    retract: tuple[Check, ...] = ()  # ... whose hold also backs the tool off the wall (spindle)
+    retract_plan: InterlockConfig | None = None  # how far and fast it backs off ([interlock])
+
+
 class Controller:
     def __init__(
         self,
@@ -88,6 +103,7 @@ class Controller:
         tracker: Tracker | None,
         record: Callable[[CycleRow], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        interlocks: Interlocks = Interlocks(),
     ) -> None:
         self.cfg = config
         # Monotonic seconds, for what happens between packets (operator commands, alarms, the
@@ -103,10 +119,9 @@ class Controller:
         self._state = CycleState()
         self.path: ToolPath | None = None
         self.stats = CycleStats()
-        self.preconditions: list[Callable[[], str | None]] = []  # extra start checks (spindle, …)
-        self.hold_checks: list[Callable[[], str | None]] = []  # mid-cut checks (recorder, …)
-        # Mid-cut checks whose hold also backs the tool off the wall (spindle fault/stall).
-        self.retract_checks: list[Callable[[], str | None]] = []
+        self.preconditions: list[Check] = list(interlocks.preconditions)
+        self.hold_checks: list[Check] = list(interlocks.hold)
+        self.retract_checks: list[Check] = list(interlocks.retract)
         self.rsi = RsiSession(config.rsi.cycle_ms)
         self.pose_source.robot_ms_since = self.rsi.robot_ms_since  # a sample's age on the robot's clock
         self.last_q_deg: tuple[float, ...] | None = None  # ASPos (or AIPos) of the last packet
@@ -119,6 +134,8 @@ class Controller:
         # back into the controller.
         self.on_drop: Callable[[], None] | None = None
         self._interlock_cfg: InterlockConfig | None = None
+        if interlocks.retract_plan is not None:
+            self.interlock_cfg = interlocks.retract_plan
         self.envelope = Envelope(config.limits)
 
     # ----- what the status, the TUI and the daemon read -----

@@ -32,7 +32,7 @@ from rtctl.errors import DeviceError, PathFileError, RtctlError, SafetyError
 from rtctl.path import ToolPath, load_path
 from rtctl.pathread import read_path_file
 from rtctl.runtime.config import Config
-from rtctl.runtime.control import Controller
+from rtctl.runtime.control import Check, Controller, Interlocks
 from rtctl.runtime.datadir import make_paths_folder
 from rtctl.runtime.datadir import resolve as resolve_dirs
 from rtctl.runtime.devices import make_spindle, make_tracker
@@ -112,8 +112,12 @@ class Daemon:
         self.started_mono_s = time.monotonic()
 
     def new_controller(self, tracker: Tracker | None) -> Controller:
-        """The loop's controller (with the robot model ``[robot]`` describes)."""
-        return Controller(self.cfg, tracker, self.recorder.append if self.recorder else None)
+        """The loop's controller (with the robot model ``[robot]`` describes), built with its
+        interlocks; the frame checks, which read the controller itself, are added to it."""
+        record = self.recorder.append if self.recorder else None
+        ctl = Controller(self.cfg, tracker, record, interlocks=self._interlocks())
+        ctl.preconditions.extend(frames_blockers(self.cfg, ctl))
+        return ctl
 
     # ----- API -----
     async def handle(self, req: dict[str, Any]) -> dict[str, Any]:
@@ -278,7 +282,6 @@ class Daemon:
                 )
             ctl = self.new_controller(tracker)
             self.controller = ctl
-            self._install_checks(ctl)
             # Real-time scheduling, locked memory and a frozen GC once everything is loaded, and
             # before the robot's socket exists: mlockall of a big process takes a few hundred ms,
             # which must not fall between a robot packet and its answer (rtctl/runtime/rt.py; a refusal is
@@ -291,7 +294,6 @@ class Daemon:
             )
             loop = asyncio.get_running_loop()
             self.preparer = ReplyPreparer(ctl, builder, r.prepare_lead_ms, loop.call_later)
-            ctl.on_drop = self.preparer.dropped  # prepare again once a command has changed things
             self.link = await stack.enter_async_context(
                 RsiLink(
                     r.listen_host,
@@ -344,24 +346,28 @@ class Daemon:
         log.info("daemon stopped")
         return 0
 
-    def _install_checks(self, ctl: Controller) -> None:
-        """Start preconditions and mid-cut hold checks: the frames, the recorder and the spindle."""
-        ctl.preconditions.extend(frames_blockers(self.cfg, ctl))
+    def _interlocks(self) -> Interlocks:
+        """The recorder's and the spindle's checks: no cut we cannot record, none into a faulted
+        or stalled spindle (which also backs the tool off the wall)."""
+        pre: list[Check] = []
+        hold: list[Check] = []
+        retract: list[Check] = []
         if self.recorder is not None:
             rec = self.recorder
-            ctl.preconditions.append(lambda: rec.error)  # no cut we cannot record
-            ctl.hold_checks.append(lambda: rec.error)
-        if self.spindle is not None:
-            sp = self.spindle
-            interlock = self.cfg.interlock.interlock()
-            ctl.interlock_cfg = self.cfg.interlock
+            pre.append(lambda: rec.error)
+            hold.append(lambda: rec.error)
+        if self.spindle is None:
+            return Interlocks(tuple(pre), tuple(hold))
+        sp = self.spindle
+        interlock = self.cfg.interlock.interlock()
 
-            def may_start() -> str | None:
-                ok, why = interlock.may_start(sp.state(), time.monotonic())
-                return None if ok else why
+        def may_start() -> str | None:
+            ok, why = interlock.may_start(sp.state(), time.monotonic())
+            return None if ok else why
 
-            ctl.preconditions.append(may_start)
-            ctl.retract_checks.append(lambda: interlock.must_hold(sp.state(), time.monotonic()))
+        pre.append(may_start)
+        retract.append(lambda: interlock.must_hold(sp.state(), time.monotonic()))
+        return Interlocks(tuple(pre), tuple(hold), tuple(retract), self.cfg.interlock)
 
     async def _mqtt_command(self, name: str, args: dict[str, Any]) -> None:
         """Authenticated MQTT commands (rtctl/runtime/telemetry.py allows only status, hold and stop)."""

@@ -102,6 +102,7 @@ class ReplyPreparer:
         # Replies since the path was done: Stop 1 once they span rsi.stop_settle_ms (stop()).
         self._stop_after = max(1, round(ctl.cfg.rsi.stop_settle_ms / ctl.cfg.rsi.cycle_ms))
         self._done_replies = 0
+        ctl.on_drop = self.dropped  # every change a prepared reply cannot foresee (a command, an alarm)
 
     # ----- the link's side (drivers/rsi.py, Replies) -----
 

@@ -39,7 +39,6 @@ async def one_stall(cell: HilCell) -> tuple[int, dict[str, object], Controller, 
     r = cfg.rsi
     builder = builder_for(r.sentype, r.correction, r.cartesian_element, r.joint_element, False, None)
     prep = ReplyPreparer(ctl, builder, r.prepare_lead_ms, asyncio.get_running_loop().call_later)
-    ctl.on_drop = prep.dropped
     link = RsiLink(
         "127.0.0.1",
         cell.rsi_port,

@@ -94,7 +94,6 @@ class Rig:
         self.delay = 0
         self.kinds: list[str] = []
         self.mode = mode
-        self.dut.ctl.on_drop = self.prep.dropped  # as the daemon wires it
 
     def packet(self, side: Side, ipoc: int) -> RobotPacket:
         here = tuple(float(v) for v in side.commanded)
