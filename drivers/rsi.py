@@ -68,6 +68,10 @@ class Replies(Protocol):
         """Stop 1 in the reply: the path is done and RSI_MOVECORR() may return on the robot."""
         ...
 
+    def held(self, pkt: RobotPacket, t_rx_ns: int, t_tx_ns: int) -> None:
+        """The reply watch answered this packet "stay still" while the loop stalled: book it."""
+        ...
+
     def after_reply(self) -> None:
         """The reply is out: deferred work (the estimator's updates, the next preparation)."""
         ...
@@ -214,6 +218,24 @@ class RsiLink:
             corr = replies.hold()
         self._send(self.builder.build(ipoc, corr, replies.stop()), addr, ipoc, t_rx)
 
+    def _booked(self, data: bytes, t_rx: int, t_tx: int) -> None:
+        """A packet the reply watch answered "stay still" (drivers/rsi_watch.py), booked once the
+        loop runs again, as if this loop had answered it: counted, and recorded."""
+        c = self.counters
+        c.received += 1
+        c.replied += 1
+        try:
+            head = fast_head(data)
+            pkt = parse_full(data) if head is None else fast_packet(head)
+        except ProtocolError:
+            c.malformed += 1  # answered "stay still" as the link would have; nothing to book
+            return
+        try:
+            self.replies.held(pkt, t_rx, t_tx)
+        except Exception:
+            c.handler_errors += 1
+            log.exception("booking a packet the reply watch answered failed")
+
     def _send(self, reply: bytes, addr: tuple[str | object, ...], ipoc: int, t_rx: int) -> None:
         self._sendto(reply, addr)
         self._sent(ipoc, t_rx, time.monotonic_ns())
@@ -251,6 +273,7 @@ class RsiLink:
                 lambda: self.heartbeat_ns,
                 self.cycle_ms,
                 self.on_stall,
+                self._booked,
             )
             self.watch.start(loop)
         log.info("RSI listening on %s:%d for robot %s", self.host, self.bound_port, self.robot_address)

@@ -26,6 +26,7 @@ import select
 import socket
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -86,6 +87,7 @@ class ReplyWatch:
         heartbeat_ns: Callable[[], int],
         cycle_ms: int,
         on_stall: Callable[[str], None] | None = None,
+        book: Callable[[bytes, int, int], None] | None = None,
     ) -> None:
         self._sock = sock  # a duplicate of the link's socket: closing ours leaves the loop's
         self._robot = robot_address
@@ -93,6 +95,10 @@ class ReplyWatch:
         self._cycle_ns = cycle_ms * 1_000_000
         self._rule = StallRule(self._cycle_ns)
         self._on_stall = on_stall
+        # The packets it answered (datagram, receive and send time, monotonic ns), for the loop
+        # to book once it runs again: the recording holds every robot packet (``book``).
+        self._book = book
+        self._answered: deque[tuple[bytes, int, int]] = deque(maxlen=100_000)
         self.counters = WatchCounters()
         self.failed: str | None = None  # why the thread cannot answer the robot
         self._taken_since_ns: int | None = None  # the socket is ours since then
@@ -130,8 +136,16 @@ class ReplyWatch:
             f"answered 'stay still' meanwhile ({c.answered} packets so far)"
         )
         log.warning("RSI reply path back: %s", msg)
+        self._drain()
         if self._on_stall is not None:
             self._on_stall(msg)
+
+    def _drain(self) -> None:
+        """On the loop: book the packets the watch answered, oldest first."""
+        while self._answered:
+            data, t_rx, t_tx = self._answered.popleft()
+            if self._book is not None:
+                self._book(data, t_rx, t_tx)
 
     def _run(self) -> None:
         _one_step_up()
@@ -143,6 +157,8 @@ class ReplyWatch:
                 elif self._back.is_set():
                     self._taken_since_ns = None  # the loop reads the socket again
                     self._rule = StallRule(self._cycle_ns)  # and gets a whole cycle from now
+                    if self._answered and self._loop is not None:  # answered after the hand-back
+                        self._loop.call_soon_threadsafe(self._drain)
                 elif select.select([self._sock], [], [], half_s)[0]:
                     self._reply_waiting()
         except Exception as exc:  # OSError, ValueError (a closed socket), or a bug: either way
@@ -180,10 +196,12 @@ class ReplyWatch:
                 return
             if addr[0] != self._robot:
                 continue
+            t_rx = time.monotonic_ns()
             ipoc = extract_ipoc(data)
             if ipoc is None:
                 continue  # the link does not answer one either (drivers/rsi.py)
             self._sock.sendto(self._builder.build(ipoc, self._hold()), socket.MSG_DONTWAIT, addr)
+            self._answered.append((data, t_rx, time.monotonic_ns()))
             self.counters.answered += 1
 
 

@@ -322,6 +322,25 @@ class Controller:
         rejected = self.estimator.rejected if self.estimator is not None else -1
         self._book(st, st.undo, st.row._replace(t_rx_ns=t_rx_ns, est_rejected=rejected))
 
+    def held(self, pkt: RobotPacket, t_rx_ns: int, t_tx_ns: int) -> None:
+        """The reply watch answered ``pkt`` "stay still" while the loop stalled
+        (drivers/rsi_watch.py): the robot did not move, so the path does not move either; the
+        packet is booked as the loop would have (the RSI session, a zero increment, its row)."""
+        if pkt.ipoc == self.rsi.last_ipoc:
+            self.stats.repeats += 1
+            return
+        self._outstanding = None
+        self._packet_in(pkt, t_rx_ns / 1e9)
+        hold = self.hold_correction()
+        self.rsi.sent(ZERO6, None, ZERO6 if self._params.joint else None)
+        self._last_delta = ZERO6
+        if self._record is None:
+            return
+        s, nan6 = self._state, (float("nan"),) * 6
+        sp = tuple(float(v) for v in s.track.motion.sp)
+        head = (pkt.ipoc, t_rx_ns, t_tx_ns, s.safety.value, self.phase.value, self.rsi.last_delay)
+        self._record(CycleRow._make((*head, *sp, *nan6, *nan6, *hold, -1, -1, -1, -1, "watch")))
+
     def discard(self, p: Prepared) -> None:
         """The prepared reply is not used: nothing of it stays."""
         if self._outstanding is p:

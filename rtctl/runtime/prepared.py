@@ -60,6 +60,7 @@ KINDS = (
     "joint",
     "retract",
     "repeat",
+    "watch",
     "off",
 )
 
@@ -166,6 +167,15 @@ class ReplyPreparer:
         ``rsi.stop_settle_ms``.  Only DONE ends the robot's motion: a hold or a fault keeps the
         robot in RSI, held still, for the operator to resume or abort."""
         return self._done_replies >= self._stop_after
+
+    def held(self, pkt: RobotPacket, t_rx_ns: int, t_tx_ns: int) -> None:
+        """The reply watch answered this packet "stay still" while the loop stalled (``watch``):
+        what was prepared is for a packet long gone; the controller books the packet."""
+        p, self._prepared = self._prepared, None
+        if p is not None:
+            self.ctl.discard(p)
+        self._fallback("watch")
+        self.ctl.held(pkt, t_rx_ns, t_tx_ns)
 
     def hold(self) -> tuple[float, ...]:
         """The reply values that keep the robot still (a malformed packet's answer)."""

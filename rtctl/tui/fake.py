@@ -46,6 +46,7 @@ EXAMPLE_STATUS: dict[str, Any] = {
         "joint": 0,
         "retract": 0,
         "repeat": 0,
+        "watch": 0,
         "off": 0,
     },
     "reply_watch": {"stalls": 0, "answered": 0, "longest_stall_ms": 0.0},

@@ -17,7 +17,8 @@ class OnArrival:
     """Replies computed on arrival (nothing prepared): what the link is asked, recorded."""
 
     def __init__(self, broken: bool = False) -> None:
-        self.packets: list[RobotPacket] = []
+        self.packets: list[RobotPacket] = []  # computed on arrival
+        self.watched: list[RobotPacket] = []  # answered by the reply watch, booked after
         self.broken = broken
 
     def take(self, ipoc: int, delay: int | None, t_rx_ns: int) -> bytes | None:
@@ -37,6 +38,9 @@ class OnArrival:
 
     def stop(self) -> bool:
         return False
+
+    def held(self, pkt: RobotPacket, t_rx_ns: int, t_tx_ns: int) -> None:
+        self.watched.append(pkt)
 
     def after_reply(self) -> None:
         pass

@@ -121,6 +121,11 @@ async def test_a_blocked_event_loop_is_an_alarm_and_every_packet_still_gets_one_
     held = sorted(i for i, r in robot.replies.items() if b'X="0.00000"' in r)
     moved = [i for i, r in robot.replies.items() if b'X="0.01000"' in r]
     assert len(held) == counters.answered and len(held) + len(moved) == 150
+    # ... and every packet was booked on the loop: the watch's once the loop ran again, in order.
+    replies = link.replies
+    assert isinstance(replies, OnArrival)
+    assert sorted(p.ipoc for p in replies.watched) == held == [p.ipoc for p in replies.watched]
+    assert len(replies.packets) + len(replies.watched) == 150 == link.counters.received
     # The watch answered the stretch the loop was blocked: one run of consecutive IPOCs.
     runs = [k for k in range(1, len(held)) if held[k] != held[k - 1] + 4]
     longest = max(b - a for a, b in zip([0, *runs], [*runs, len(held)], strict=True))

@@ -417,3 +417,23 @@ def test_stop_is_said_once_the_path_has_been_done_for_the_settle_time_and_not_be
     rig.dut.ctl.command("arm")  # a new run: no Stop until that one is done
     rig.prep.after_reply()
     assert not rig.prep.stop()
+
+
+def test_a_packet_the_reply_watch_answered_is_booked_still_and_the_path_waits() -> None:
+    """The loop stalled and the watch answered "stay still" (drivers/rsi_watch.py): once back,
+    the packet is in the recording as a "watch" row with the hold reply, and the path has not
+    moved on for it (the robot did not)."""
+    rig = Rig()
+    rig.into_the_cut()
+    ctl = rig.dut.ctl
+    sp_before, total_before, rows = ctl.sp.copy(), ctl.total.copy(), len(rig.dut.rows)
+    rig.ipoc += 4
+    rig.t_ns[0] += 4_000_000
+    rig.prep.held(rig.packet(rig.dut, rig.ipoc), rig.t_ns[0], rig.t_ns[0] + 50_000)
+    row = rig.dut.rows[-1]
+    assert len(rig.dut.rows) == rows + 1 and row.reply == "watch" and row.ipoc == rig.ipoc  # type: ignore[attr-defined]
+    assert (row.corr_x, row.corr_y, row.corr_z) == (0.0, 0.0, 0.0)  # type: ignore[attr-defined]
+    assert np.array_equal(ctl.sp, sp_before) and np.array_equal(ctl.total, total_before)
+    assert ctl.state is State.RUNNING and rig.prep.counts["watch"] == 1
+    r, d = rig.step()  # the next packet: computed on arrival (what was prepared is gone), and moves
+    assert rig.kinds[-1] in ("first", "ipoc", "early") and np.any(np.array(d) != 0)
