@@ -435,5 +435,5 @@ def test_a_packet_the_reply_watch_answered_is_booked_still_and_the_path_waits() 
     assert (row.corr_x, row.corr_y, row.corr_z) == (0.0, 0.0, 0.0)  # type: ignore[attr-defined]
     assert np.array_equal(ctl.sp, sp_before) and np.array_equal(ctl.total, total_before)
     assert ctl.state is State.RUNNING and rig.prep.counts["watch"] == 1
-    r, d = rig.step()  # the next packet: computed on arrival (what was prepared is gone), and moves
+    _, d = rig.step()  # the next packet: computed on arrival (what was prepared is gone), and moves
     assert rig.kinds[-1] in ("first", "ipoc", "early") and np.any(np.array(d) != 0)
