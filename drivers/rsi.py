@@ -160,6 +160,9 @@ class RsiLink:
         if t_rx is None:
             t_rx = time.monotonic_ns()
         self.heartbeat_ns = t_rx
+        watch = self.watch
+        if watch is not None and watch.backlog:
+            watch.drain()  # what it answered while the loop stalled is booked first, in order
         c = self.counters
         if addr[0] != self.robot_address:
             c.foreign += 1

@@ -136,11 +136,16 @@ class ReplyWatch:
             f"answered 'stay still' meanwhile ({c.answered} packets so far)"
         )
         log.warning("RSI reply path back: %s", msg)
-        self._drain()
+        self.drain()
         if self._on_stall is not None:
             self._on_stall(msg)
 
-    def _drain(self) -> None:
+    @property
+    def backlog(self) -> bool:
+        """Packets it answered that the loop has not booked yet (:meth:`drain`)."""
+        return bool(self._answered)
+
+    def drain(self) -> None:
         """On the loop: book the packets the watch answered, oldest first."""
         while self._answered:
             data, t_rx, t_tx = self._answered.popleft()
@@ -158,7 +163,7 @@ class ReplyWatch:
                     self._taken_since_ns = None  # the loop reads the socket again
                     self._rule = StallRule(self._cycle_ns)  # and gets a whole cycle from now
                     if self._answered and self._loop is not None:  # answered after the hand-back
-                        self._loop.call_soon_threadsafe(self._drain)
+                        self._loop.call_soon_threadsafe(self.drain)
                 elif select.select([self._sock], [], [], half_s)[0]:
                     self._reply_waiting()
         except Exception as exc:  # OSError, ValueError (a closed socket), or a bug: either way

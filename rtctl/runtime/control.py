@@ -326,14 +326,16 @@ class Controller:
         """The reply watch answered ``pkt`` "stay still" while the loop stalled
         (drivers/rsi_watch.py): the robot did not move, so the path does not move either; the
         packet is booked as the loop would have (the RSI session, a zero increment, its row)."""
-        if pkt.ipoc == self.rsi.last_ipoc:
-            self.stats.repeats += 1
-            return
-        self._outstanding = None
-        self._packet_in(pkt, t_rx_ns / 1e9)
+        last = self.rsi.last_ipoc
         hold = self.hold_correction()
-        self.rsi.sent(ZERO6, None, ZERO6 if self._params.joint else None)
-        self._last_delta = ZERO6
+        if last is None or pkt.ipoc > last:
+            self._outstanding = None
+            self._packet_in(pkt, t_rx_ns / 1e9)
+            self.rsi.sent(ZERO6, None, ZERO6 if self._params.joint else None)
+            self._last_delta = ZERO6
+        # else the loop read a later packet first (the watch answered this one just before it
+        # handed the socket back): it is recorded, but it says nothing new of the RSI session,
+        # and an older IPOC must never read as the robot switching RSI on again
         if self._record is None:
             return
         s, nan6 = self._state, (float("nan"),) * 6
