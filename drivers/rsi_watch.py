@@ -8,8 +8,9 @@ whole cycle while the loop read nothing is a stalled reply path: the thread logs
 from then on reads the socket itself and answers each packet "stay still" (the link's hold
 reply), until the loop runs again.  The loop, once back, takes the socket back
 (a callback the thread queued on it runs) and raises the alarm where the operator sees
-it (``on_stall``).  The first stalled packet is answered late; the next on time: at most two
-packets go unanswered in their cycle.
+it (``on_stall``, for a stall of ALARM_STALL_MS or more; every stall is logged and counted).
+The first stalled packet is answered late, the next on time: at most two packets go unanswered
+in their cycle.
 
 If the thread cannot answer (the socket fails), or has died, :attr:`ReplyWatch.healthy` is false
 and the daemon stops feeding the systemd watchdog: nothing guards the reply path any more.
@@ -35,6 +36,11 @@ from rtctl.drivers.rsi_protocol import ReplyBuilder, extract_ipoc
 log = logging.getLogger(__name__)
 
 RECV_BYTES = 65536  # a whole UDP datagram: a larger packet is the link's to refuse, not ours
+# A stall this long is the operator's alarm (``on_stall``); a shorter one, which a loaded host
+# makes now and then and which costs the robot a late reply at most, is logged and counted in
+# the status's ``reply_watch``.  100 ms is 25 cycles: a quarter of the way to a typical RSI
+# Timeout of 100 missed cycles.
+ALARM_STALL_MS = 100.0
 
 
 @dataclass(slots=True)
@@ -137,7 +143,7 @@ class ReplyWatch:
         )
         log.warning("RSI reply path back: %s", msg)
         self.drain()
-        if self._on_stall is not None:
+        if self._on_stall is not None and stalled_ms >= ALARM_STALL_MS:
             self._on_stall(msg)
 
     @property

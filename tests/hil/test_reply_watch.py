@@ -78,4 +78,4 @@ def test_a_blocked_loop_costs_the_robot_at_most_two_replies_and_is_an_alarm(rtct
     assert robot["rsi_timeouts"] == 0 and not robot["rsi_stopped"]
     assert counters.stalls >= 1 and counters.answered >= BLOCK_S / 0.004 - 3
     assert counters.longest_stall_ms >= BLOCK_S * 1000 * 0.8
-    assert [a.code for a in ctl.alarms].count("reply_path") == counters.stalls
+    assert [a.code for a in ctl.alarms].count("reply_path") == 1  # the block; short stalls are counted only

@@ -112,9 +112,9 @@ async def test_a_blocked_event_loop_is_an_alarm_and_every_packet_still_gets_one_
         await asyncio.to_thread(robot.join, 5.0)
         assert link.watch is not None and link.healthy  # it runs on, and could answer again
         counters = link.watch.counters
-    # One stall said, for the block (a loaded host may add a short one of its own: a real stall).
-    assert stalls and "stalled for" in stalls[0]
-    assert counters.stalls == len(stalls)
+    # The block is said (a loaded host may add short stalls of its own: counted, not alarms).
+    assert len(stalls) == 1 and "stalled for" in stalls[0]
+    assert counters.stalls >= 1
     assert counters.longest_stall_ms >= 250.0  # the 300 ms block, seen within a cycle or two
     # Every packet had exactly one answer (Robot asserts no IPOC twice), none was lost.
     assert len(robot.replies) == 150
