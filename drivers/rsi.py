@@ -161,7 +161,7 @@ class RsiLink:
             t_rx = time.monotonic_ns()
         self.heartbeat_ns = t_rx
         watch = self.watch
-        if watch is not None and watch.backlog:
+        if watch is not None and watch.busy:
             watch.drain()  # what it answered while the loop stalled is booked first, in order
         c = self.counters
         if addr[0] != self.robot_address:

@@ -105,6 +105,10 @@ class ReplyWatch:
         # to book once it runs again: the recording holds every robot packet (``book``).
         self._book = book
         self._answered: deque[tuple[bytes, int, int]] = deque(maxlen=100_000)
+        # Held by the thread from reading a packet until it is in ``_answered``, and by the loop
+        # to hand the socket back or take the answered ones: a packet the thread has read is
+        # always booked before any later one the loop reads, so the recording stays in IPOC order.
+        self._lock = threading.Lock()
         self.counters = WatchCounters()
         self.failed: str | None = None  # why the thread cannot answer the robot
         self._taken_since_ns: int | None = None  # the socket is ours since then
@@ -133,7 +137,8 @@ class ReplyWatch:
 
     def _returned(self, taken_ns: int) -> None:
         """On the loop, once it runs again: the socket is its own; the operator hears of it."""
-        self._back.set()
+        with self._lock:  # from here on the thread reads nothing more
+            self._back.set()
         c = self.counters
         stalled_ms = (time.monotonic_ns() - taken_ns + self._cycle_ns) / 1e6  # it had waited a cycle
         c.longest_stall_ms = max(c.longest_stall_ms, stalled_ms)
@@ -147,15 +152,19 @@ class ReplyWatch:
             self._on_stall(msg)
 
     @property
-    def backlog(self) -> bool:
-        """Packets it answered that the loop has not booked yet (:meth:`drain`)."""
-        return bool(self._answered)
+    def busy(self) -> bool:
+        """The thread holds the socket, or answered packets the loop has not booked yet: the
+        loop calls :meth:`drain` before it handles a datagram of its own."""
+        return self._taken_since_ns is not None or bool(self._answered)
 
     def drain(self) -> None:
-        """On the loop: book the packets the watch answered, oldest first."""
-        while self._answered:
-            data, t_rx, t_tx = self._answered.popleft()
-            if self._book is not None:
+        """On the loop: book the packets the watch answered, oldest first (one it is answering
+        right now included: this waits the few microseconds until it has sent the reply)."""
+        with self._lock:
+            answered = list(self._answered)
+            self._answered.clear()
+        if self._book is not None:
+            for data, t_rx, t_tx in answered:
                 self._book(data, t_rx, t_tx)
 
     def _run(self) -> None:
@@ -166,12 +175,12 @@ class ReplyWatch:
                 if self._taken_since_ns is None:
                     self._watch(half_s)
                 elif self._back.is_set():
-                    self._taken_since_ns = None  # the loop reads the socket again
-                    self._rule = StallRule(self._cycle_ns)  # and gets a whole cycle from now
-                    if self._answered and self._loop is not None:  # answered after the hand-back
-                        self._loop.call_soon_threadsafe(self.drain)
+                    self._rule = StallRule(self._cycle_ns)  # the loop gets a whole cycle from now
+                    self._taken_since_ns = None  # and reads the socket again
                 elif select.select([self._sock], [], [], half_s)[0]:
-                    self._reply_waiting()
+                    with self._lock:
+                        if not self._back.is_set():  # the loop may have taken it back meanwhile
+                            self._reply_waiting()
         except Exception as exc:  # OSError, ValueError (a closed socket), or a bug: either way
             # nothing would answer the robot if the loop stalled now
             self.failed = f"the reply watch cannot answer on the RSI socket: {exc!r}"
@@ -192,7 +201,8 @@ class ReplyWatch:
         self.counters.stalls += 1
         self._back.clear()
         self._taken_since_ns = now
-        self._reply_waiting()  # the packet that waited first: late, but answered
+        with self._lock:
+            self._reply_waiting()  # the packet that waited first: late, but answered
         if self._loop is not None:
             try:  # runs once the loop is free again: that is what hands the socket back
                 self._loop.call_soon_threadsafe(self._returned, now)

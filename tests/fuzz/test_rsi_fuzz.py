@@ -252,6 +252,10 @@ def running_link() -> tuple[RsiLink, Controller, FakeTransport, list[int], Timer
     link = RsiLink("127.0.0.1", 0, ROBOT[0], prep, builder, max_datagram_bytes=cfg.rsi.max_datagram_bytes)
     tr = FakeTransport()
     link._transport = tr  # type: ignore[assignment,unused-ignore]
+    # Loaded and armed first: start then follows the session's last packet at once, well inside
+    # the robot's silence limit (SILENCE_S) even on a stalled host.
+    ctl.load_path(thesis_cut_path())
+    ctl.command("arm")
     ipoc = 1000
     for _ in range(MIN_SESSION_CYCLES):  # a steady RSI session: motion may start
         timer.fire()
@@ -262,8 +266,6 @@ def running_link() -> tuple[RsiLink, Controller, FakeTransport, list[int], Timer
     # arrival instead): either way it is answered, which is what this test is about.
     assert prep.counts["prepared"] > 0
     assert prep.counts["prepared"] + prep.counts["stale"] == MIN_SESSION_CYCLES - 1
-    ctl.load_path(thesis_cut_path())
-    ctl.command("arm")
     ctl.command("start")
     assert ctl.state is State.RUNNING
     return link, ctl, tr, [ipoc], timer

@@ -110,7 +110,8 @@ def test_beam_break_holds_within_one_cycle_then_resume_or_abort(rtctl_cell, rtct
     robot = cell.request("stats")
     daemon.stop()
     cols = load_recording(daemon.recording())
-    broken = (cols["tracker_status"].astype(int) & 0x01) != 0
+    status = cols["tracker_status"].astype(int)  # -1: the cycle used no sample (a 'watch' row)
+    broken = (status >= 0) & ((status & 0x01) != 0)
     first = int(np.argmax(broken))
     # The first cycle that sees the broken beam already answers with hold and no motion.
     assert cols["state"][first] == "hold"
