@@ -4,7 +4,8 @@ Requests ``{"cmd": "start"}``; replies ``{"ok": true, ...}`` or ``{"ok": false, 
 A command refused for safety (arm, start, resume, ...) also says why in a word,
 ``"code"`` (rtctl.runtime.safety.Refusal: ``"tracker_stale"``, ``"robot_not_connected"``, ...): a client
 decides what to do about a refusal from that, not from the message's words.
-Commands: status, load (``{"path": FILE}``), arm, start, hold, resume, stop, ack.  The socket is
+Commands: status, load (``{"path": FILE}``), arm, start, hold, resume, stop, ack, and pair
+(``{"stay": false}``: a frame-calibration pair, rtctl/runtime/capture.py).  The socket is
 created with mode 0660: only its owner and group may command the robot (the systemd unit runs
 the daemon as user ``rtctl``; operators are in group ``rtctl``).  No request is ever evaluated or
 passed to a shell; unknown commands are refused by name.

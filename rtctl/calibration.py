@@ -210,6 +210,7 @@ def fit_base_tracker_and_tool_probe(
 # -- CSV input ---------------------------------------------------------------------------------
 
 POINT_COLUMNS = ("robot_x_mm", "robot_y_mm", "robot_z_mm", "tracker_x_mm", "tracker_y_mm", "tracker_z_mm")
+JOINT_COLUMNS = tuple(f"robot_a{i}_deg" for i in range(1, 7))
 POSE_COLUMNS = (
     "robot_a_deg",
     "robot_b_deg",
@@ -231,6 +232,9 @@ class PairsData:
     tracker_mm: Vec  # (N, 3) tracker-measured position in the tracker frame
     robot_abc_deg: Vec | None  # (N, 3) robot-reported tool orientation (pose mode)
     tracker_quat_wxyz: Vec | None  # (N, 4) probe orientation in the tracker frame (pose mode)
+    # (N, 6) the robot's joint angles (``rtctl calibrate capture`` records them): kept for a
+    # robot-model identification, not used by the frame fits.
+    robot_joints_deg: Vec | None = None
 
     @property
     def has_poses(self) -> bool:
@@ -247,6 +251,7 @@ def read_pairs_csv(path: str) -> PairsData:
     * pose mode, all seven or none: ``robot_a_deg, robot_b_deg, robot_c_deg`` (robot-reported tool
       orientation, KUKA A/B/C) and ``tracker_qw, tracker_qx, tracker_qy, tracker_qz`` (probe
       orientation); with them the tracker position is the probe's origin;
+    * optional, all six or none: ``robot_a1_deg`` … ``robot_a6_deg`` (the robot's joint angles);
     * optional ``id`` (any text, for the operator).
     """
     try:
@@ -266,7 +271,7 @@ def read_pairs_csv(path: str) -> PairsData:
         cells = [c.strip() for c in s.split(",")]
         if header is None:
             header = cells
-            known = {*POINT_COLUMNS, *POSE_COLUMNS, "id"}
+            known = {*POINT_COLUMNS, *POSE_COLUMNS, *JOINT_COLUMNS, "id"}
             for name in header:
                 if name not in known:
                     raise CalibrationError("unknown column", source=path, line=lineno, field=name)
@@ -281,7 +286,13 @@ def read_pairs_csv(path: str) -> PairsData:
                 raise CalibrationError(
                     "pose mode needs all orientation columns", source=path, line=lineno, field=missing
                 )
-            wanted = [c for c in (*POINT_COLUMNS, *POSE_COLUMNS) if c in header]
+            n_joint = sum(name in header for name in JOINT_COLUMNS)
+            if n_joint not in (0, len(JOINT_COLUMNS)):
+                missing = next(c for c in JOINT_COLUMNS if c not in header)
+                raise CalibrationError(
+                    "joint angles need all six columns", source=path, line=lineno, field=missing
+                )
+            wanted = [c for c in (*POINT_COLUMNS, *POSE_COLUMNS, *JOINT_COLUMNS) if c in header]
             idx = [header.index(c) for c in wanted]
             continue
         if len(cells) != len(header):
@@ -306,7 +317,8 @@ def read_pairs_csv(path: str) -> PairsData:
     if header is None:
         raise CalibrationError("file is empty (no header line)", source=path)
     data = np.array(rows, dtype=float).reshape(len(rows), len(wanted))
-    pose = len(wanted) > len(POINT_COLUMNS)
+    pose = POSE_COLUMNS[0] in wanted
+    joints = JOINT_COLUMNS[0] in wanted
     if pose:
         qn = np.linalg.norm(data[:, 9:13], axis=1)
         bad = np.flatnonzero(np.abs(qn - 1.0) > 1e-3)
@@ -325,6 +337,7 @@ def read_pairs_csv(path: str) -> PairsData:
         tracker_mm=data[:, 3:6],
         robot_abc_deg=data[:, 6:9] if pose else None,
         tracker_quat_wxyz=data[:, 9:13] if pose else None,
+        robot_joints_deg=data[:, -6:] if joints else None,
     )
 
 

@@ -1,5 +1,7 @@
 """``rtctl calibrate --pairs FILE --config FILE``: fit the cell frames and write them to the config.
 
+(``rtctl calibrate capture --out FILE`` takes the pairs: rtctl/calibration_capture.py.)
+
 With a points-only pairs file (see :func:`rtctl.calibration.read_pairs_csv`) it fits
 ``T_base_tracker``; with orientation columns it fits ``T_base_tracker`` and ``T_tool_probe``
 together.  It prints one residual line per row (with the file line, so a bad measurement can be
@@ -15,6 +17,7 @@ import datetime as dt
 
 import numpy as np
 
+from rtctl import calibration_capture as capture
 from rtctl.calibration import (
     PairsData,
     fit_base_tracker_and_tool_probe,
@@ -28,8 +31,14 @@ from rtctl.geometry import matrix_to_pose, pose_to_matrix, quat_wxyz_to_rot
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--pairs", required=True, metavar="FILE", help="CSV of robot/tracker pairs")
-    parser.add_argument("--config", required=True, metavar="FILE", help="TOML config to update ([frames])")
+    parser.add_argument(
+        "action",
+        nargs="?",
+        choices=("capture",),
+        help="capture: take one pair from the running daemon (rtctl/calibration_capture.py)",
+    )
+    parser.add_argument("--pairs", metavar="FILE", help="CSV of robot/tracker pairs")
+    parser.add_argument("--config", metavar="FILE", help="TOML config to update ([frames])")
     parser.add_argument(
         "--max-rms-mm", type=float, default=0.5, help="refuse to write above this RMS residual (default 0.5)"
     )
@@ -40,6 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="refuse point sets closer than this to a point or a line (default 10)",
     )
     parser.add_argument("--dry-run", action="store_true", help="fit and report, do not write the config")
+    capture.add_arguments(parser)
 
 
 def _fit(data: PairsData, min_spread_mm: float) -> tuple[dict[str, np.ndarray], list[str], float]:
@@ -66,6 +76,13 @@ def _fit(data: PairsData, min_spread_mm: float) -> tuple[dict[str, np.ndarray], 
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.action == "capture":
+        return capture.run(args)
+    for name in ("pairs", "config"):
+        if getattr(args, name) is None:
+            raise CalibrationError(
+                f"rtctl calibrate needs --{name} FILE (or: rtctl calibrate capture --out FILE)"
+            )
     data = read_pairs_csv(args.pairs)
     if len(data.line) == 0:
         raise CalibrationError("no data rows", source=args.pairs)

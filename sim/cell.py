@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from rtctl.errors import RtctlError
+from rtctl.geometry import pose_to_matrix
 from rtctl.sim.at960 import AT960Server, AT960ServerConfig
 from rtctl.sim.control import ControlServer
 from rtctl.sim.krc4 import Krc4Config, Krc4Emulator
@@ -93,8 +94,24 @@ def add_arguments(p: argparse.ArgumentParser, tracker: bool = True) -> None:
         default=1.0,
         help="after RSI shuts down, call RSI_ON again after this long (< 0: end instead)",
     )
+    p.add_argument(
+        "--capture-poses",
+        nargs="+",
+        type=_pose,
+        metavar="X,Y,Z,A,B,C",
+        help="run the capture program (krl/rtctl_capture.src): RSI on at each pose in turn (mm, deg,"
+        " base frame), the next after each Stop (needs --rsi-config and --world simple)",
+    )
     if tracker:
         _add_cut_arguments(p)
+        p.add_argument(
+            "--tracker-frame",
+            nargs=6,
+            type=float,
+            metavar=("X", "Y", "Z", "A", "B", "C"),
+            help="where the tracker stands: its frame in the robot's base, mm and deg (default: the"
+            " base frame itself); what rtctl calibrate must find",
+        )
         p.add_argument("--tracker-port", type=int, default=AT960ServerConfig().port)
         p.add_argument(
             "--spindle-port",
@@ -110,6 +127,16 @@ def add_arguments(p: argparse.ArgumentParser, tracker: bool = True) -> None:
             help="how the cell delivers tracker samples: the AT960 line protocol, or PLC "
             "variables over ADS (a TwinCAT cell); --tracker-port is the ADS/TCP port then",
         )
+
+
+def _pose(text: str) -> tuple[float, ...]:
+    try:
+        pose = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a pose X,Y,Z,A,B,C: {text!r}") from None
+    if len(pose) != 6:
+        raise argparse.ArgumentTypeError(f"a pose has six numbers X,Y,Z,A,B,C, not {len(pose)}: {text!r}")
+    return pose
 
 
 def _add_cut_arguments(p: argparse.ArgumentParser) -> None:
@@ -131,6 +158,7 @@ def krc4_config(args: argparse.Namespace) -> Krc4Config:
         limit_deg=args.limit_deg,
         max_seconds=args.max_seconds,
         rsi_retry_s=args.rsi_retry_s,
+        capture_poses=tuple(args.capture_poses or ()),
     )
     if args.rsi_config is None:
         return cfg
@@ -192,13 +220,23 @@ def robot_handlers(robot: Krc4Emulator) -> dict[str, Any]:
 
 
 def make_world(args: argparse.Namespace) -> World:
+    frame = getattr(args, "tracker_frame", None)
+    T_base_tracker = None if frame is None else pose_to_matrix(frame)
     if args.world == "model":
         from rtctl.sim.robot_world import ModelWorld
 
-        return ModelWorld(start_pose=tuple(args.start_pose), error_seed=args.error_seed)
+        if args.capture_poses:
+            raise SystemExit("--capture-poses needs --world simple (its PTP moves have no joint model)")
+        return ModelWorld(
+            start_pose=tuple(args.start_pose), error_seed=args.error_seed, T_base_tracker=T_base_tracker
+        )
     if args.correction == "joint":
         raise SystemExit("joint corrections need --world model")
-    return World(start_pose=tuple(args.start_pose), kinematic_error=tuple(args.kinematic_error))
+    return World(
+        start_pose=tuple(args.start_pose),
+        kinematic_error=tuple(args.kinematic_error),
+        T_base_tracker=T_base_tracker,
+    )
 
 
 async def _wait_for_stop(robot: Krc4Emulator) -> None:

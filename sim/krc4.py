@@ -73,6 +73,11 @@ class Krc4Config:
     # The RECEIVE BOOL wired to the STOP object (mode ExitMoveCorr): its rising edge ends
     # RSI_MOVECORR() (krl/*_ethernet.xml); None: the context has no STOP object.
     stop_element: str | None = "Stop"
+    # The capture program (krl/rtctl_capture.src): RSI on at each of these poses in turn, the
+    # next after each Stop, the program's end after the last; () : the cut program.  ``ptp_s``:
+    # how long the PTP from one pose to the next takes (RSI off meanwhile).
+    capture_poses: tuple[tuple[float, ...], ...] = ()
+    ptp_s: float = 1.5
     sentype: str | None = None  # the <Sen Type="..."> the robot takes (CONFIG/SENTYPE); None: any
     # The SEND list as (wire element, keys): keys None for the robot's own values (RIst, RSol,
     # AIPos, ASPos, Delay), attribute names for a grouped input (<DiL A="0"/>), () for a plain one
@@ -288,6 +293,10 @@ class Krc4Emulator:
         sock.bind(("127.0.0.1", 0))
         t_start = time.perf_counter()
         ipoc = cfg.ipoc_start
+        poses = list(cfg.capture_poses)
+        if poses:
+            self.world.ptp(poses.pop(0))
+        stops_seen = 0
         try:
             while not self._stop.is_set():
                 t_session = time.perf_counter()
@@ -295,6 +304,16 @@ class Krc4Emulator:
                 ipoc += round((time.perf_counter() - t_session) * 1000.0)
                 if self._stop.is_set() or time.perf_counter() - t_start >= cfg.max_seconds:
                     break
+                if poses and self.stats.movecorr_stops > stops_seen and not self.rsi_off_requested:
+                    stops_seen = self.stats.movecorr_stops  # RSI_OFF, PTP to the next pose, RSI_ON
+                    t_ptp = time.perf_counter()
+                    self.world.ptp(poses.pop(0))
+                    self.total = np.zeros(6)
+                    self._last_corr = np.zeros(6)
+                    if self._stop.wait(cfg.ptp_s):
+                        break
+                    ipoc += round((time.perf_counter() - t_ptp) * 1000.0)
+                    continue
                 if self.rsi_off_requested or self.stats.movecorr_stops:
                     # RSI_MOVECORR() returned (Stop) or the program was told to end: RSI_OFF, retract.
                     self.stats.rsi_off = True

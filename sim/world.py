@@ -79,6 +79,12 @@ class World:
         self.commanded = here.copy()
         self._pipeline = deque([here.copy()] * (self.servo.dead_cycles + 1))
 
+    def ptp(self, pose: Vec | tuple[float, ...]) -> None:
+        """The robot program moved the robot with RSI off (a PTP): it stands on ``pose``."""
+        self.reset_robot(np.asarray(pose, float))
+        self.actual = self.start_pose.copy()
+        self._true = self.actual + self._kin_err(self.actual) + self.deflection
+
     def robot_step(self, dt_s: float, correction_total: Vec, joint: bool = False) -> None:
         """Advance the robot one interpolation cycle under the accumulated correction."""
         if joint:

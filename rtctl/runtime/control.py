@@ -50,7 +50,7 @@ from rtctl.runtime.estimation import PoseEstimator
 from rtctl.runtime.inputs import gather
 from rtctl.runtime.interlocks import InterlockConfig
 from rtctl.runtime.robotsetup import robot_model
-from rtctl.runtime.rsi_session import RsiSession
+from rtctl.runtime.rsi_session import SESSION_GAP_MS, RsiSession
 from rtctl.runtime.safety import Blocker, Phase, State
 from rtctl.runtime.tool_pose import ToolPoseSource
 
@@ -126,6 +126,10 @@ class Controller:
         self.pose_source.robot_ms_since = self.rsi.robot_ms_since  # a sample's age on the robot's clock
         self.last_q_deg: tuple[float, ...] | None = None  # ASPos (or AIPos) of the last packet
         self._rsol: tuple[float, ...] | None = None  # the last packet's RSol (None: not sent)
+        self.last_rist: tuple[float, ...] | None = None  # the last packet's RIst (None: not sent)
+        # Stop 1 in every reply until this RSI session ends: ``rtctl calibrate capture`` has its
+        # pair, and the capture program's RSI_MOVECORR() returns to move on (rtctl/runtime/capture.py).
+        self.release_session = False
         self._last_delta: tuple[float, ...] = ZERO6  # the last increment sent
         self.generation = 0
         self._outstanding: Prepared | None = None  # prepared, neither sent nor discarded yet
@@ -181,6 +185,11 @@ class Controller:
     def p0(self) -> np.ndarray | None:
         """The robot's pose at RSI_ON (RIst of the session's first packet)."""
         return self.rsi.p0
+
+    @property
+    def last_rsol(self) -> tuple[float, ...] | None:
+        """The last packet's RSol: where the robot was sent (None: its packets carry none)."""
+        return self._rsol
 
     @property
     def total(self) -> np.ndarray:
@@ -365,6 +374,8 @@ class Controller:
         """What the packet tells: the robot's session, its commanded pose and joint angles."""
         self.stats.cycles += 1
         rsi = self.rsi
+        if self.release_session and rsi.last_ipoc is not None and pkt.ipoc - rsi.last_ipoc > SESSION_GAP_MS:
+            self.release_session = False  # the robot switched RSI off and on: a new session
         if rsi.on_packet(pkt, now):
             self._last_delta = ZERO6
             t_s = self.clock()
@@ -376,6 +387,7 @@ class Controller:
             if reason:
                 self.raise_alarm("rsi_config", reason)
         self._rsol = pkt.rsol
+        self.last_rist = pkt.rist
         self.last_q_deg = pkt.aspos if pkt.aspos is not None else pkt.aipos
         if rsi.lost:
             self._undo_lost(rsi.lost)

@@ -31,6 +31,7 @@ from rtctl.drivers.tracker import Tracker
 from rtctl.errors import DeviceError, PathFileError, RtctlError, SafetyError
 from rtctl.path import ToolPath, load_path
 from rtctl.pathread import read_path_file
+from rtctl.runtime.capture import take_pair
 from rtctl.runtime.config import Config
 from rtctl.runtime.control import Check, Controller, Interlocks
 from rtctl.runtime.datadir import make_paths_folder
@@ -142,6 +143,9 @@ class Daemon:
                 else:
                     await self.spindle.set_speed(rpm)
                 return {"ok": True}
+            if cmd == "pair":  # rtctl calibrate capture (rtctl/runtime/capture.py)
+                pair = take_pair(ctl, time.monotonic(), move_on=not req.get("stay", False))
+                return {"ok": True, "pair": pair}
             if cmd == "start":
                 await self.check_path()
             if cmd in ("arm", "start", "hold", "resume", "stop", "ack"):

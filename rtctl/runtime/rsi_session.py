@@ -28,6 +28,9 @@ Vec6 = np.ndarray | Sequence[float]  # six floats: a tuple from the cycle, or an
 
 # A packet more than this far from the last IPOC (or going backwards) means RSI was restarted.
 RSI_RESTART_GAP_MS = 1000
+# A gap this long in the IPOC ends a session that was told to Stop: the robot left RSI_MOVECORR(),
+# switched RSI off and on again (10 cycles of 4 ms with no packet; a live session loses no more).
+SESSION_GAP_MS = 40
 # Motion starts only once the robot's RSI session has run this many cycles: a session seen for a
 # packet or two may be one the robot is about to time out (it kept calling RSI_ON while nobody
 # answered), and a path started on it would fault on the robot's next RSI_ON.
