@@ -237,7 +237,7 @@ class KrlRsi:
     source: str
     mode: Literal["relative", "absolute"]
     cycle_ms: int  # 4 (#IPO_FAST, also when the argument is left out) or 12 (#IPO)
-    line: int
+    line: int  # of the (first) RSI_ON
     context: str | None  # RSI_CREATE's first argument
 
 
@@ -246,27 +246,37 @@ _RSI_CREATE = re.compile(r'\bRSI_CREATE\s*\(\s*"([^"]*)"', re.IGNORECASE)
 
 
 def parse_krl(file: Path | str) -> KrlRsi:
-    """The one ``RSI_ON(#RELATIVE|#ABSOLUTE[, #IPO_FAST|#IPO])`` of a ``.src`` (comments ignored)."""
+    """The ``RSI_ON(#RELATIVE|#ABSOLUTE[, #IPO_FAST|#IPO])`` of a ``.src`` (comments ignored).
+
+    A program may switch RSI on more than once (``krl/rtctl_capture.src``: once per pose); the
+    daemon runs one mode and one cycle, so every call must say the same, and one that does not is
+    refused with both lines named.
+    """
     source = str(file)
     try:
         lines = Path(file).read_text(encoding="utf-8", errors="replace").splitlines()
     except OSError as exc:
         raise InputError(f"cannot read: {exc}", source=source) from None
-    calls: list[tuple[int, re.Match[str]]] = []
+    calls: list[tuple[int, str, int]] = []  # (line, mode, cycle_ms) of each RSI_ON
     context = None
     for n, raw in enumerate(lines, start=1):
         code = raw.split(";", 1)[0]  # KRL comments run from ';' to the end of the line
-        calls += [(n, m) for m in _RSI_ON.finditer(code)]
+        for m in _RSI_ON.finditer(code):
+            calls.append((n, m.group(1).lower(), IPO_CYCLE_MS[(m.group(2) or "IPO_FAST").upper()]))
         if context is None and (c := _RSI_CREATE.search(code)):
             context = c.group(1)
-    if len(calls) != 1:
-        raise InputError(
-            f"expected one RSI_ON(#RELATIVE|#ABSOLUTE[, #IPO_FAST|#IPO]), found {len(calls)}", source=source
-        )
-    n, m = calls[0]
-    ipo = (m.group(2) or "IPO_FAST").upper()
-    mode: Literal["relative", "absolute"] = "relative" if m.group(1).upper() == "RELATIVE" else "absolute"
-    return KrlRsi(source, mode, IPO_CYCLE_MS[ipo], n, context)
+    if not calls:
+        raise InputError("expected an RSI_ON(#RELATIVE|#ABSOLUTE[, #IPO_FAST|#IPO]), found 0", source=source)
+    n, mode, cycle_ms = calls[0]
+    for other, other_mode, other_cycle in calls[1:]:
+        if (other_mode, other_cycle) != (mode, cycle_ms):
+            raise InputError(
+                f"RSI_ON says {other_mode}, {other_cycle} ms, but the one on line {n} says {mode}, "
+                f"{cycle_ms} ms: the daemon runs one mode and one cycle",
+                source=source,
+                line=other,
+            )
+    return KrlRsi(source, "relative" if mode == "relative" else "absolute", cycle_ms, n, context)
 
 
 def paired_program(xml: Path) -> Path | None:

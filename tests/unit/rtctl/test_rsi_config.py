@@ -213,8 +213,31 @@ def test_a_broken_file_is_one_line_naming_file_line_and_field(
     assert err == f"rtctl: error: {exc.value}" and "\n" not in err
 
 
-def test_a_program_without_one_rsi_on_is_refused(tmp_path: Path) -> None:
+def test_a_program_without_an_rsi_on_is_refused(tmp_path: Path) -> None:
     src = tmp_path / "x.src"
     src.write_text("DEF x( )\n; ret = RSI_ON(#RELATIVE) only in a comment\nEND\n")
-    with pytest.raises(InputError, match=r"x.src: expected one RSI_ON.*found 0"):
+    with pytest.raises(InputError, match=r"x.src: expected an RSI_ON.*found 0"):
         parse_krl(src)
+
+
+@pytest.mark.parametrize(
+    ("second", "says"),
+    [("RSI_ON(#ABSOLUTE, #IPO_FAST)", "absolute, 4 ms"), ("RSI_ON(#RELATIVE, #IPO)", "relative, 12 ms")],
+    ids=["mode", "cycle"],
+)
+def test_several_rsi_on_must_agree_and_the_one_that_does_not_is_named(
+    tmp_path: Path, second: str, says: str
+) -> None:
+    src = tmp_path / "x.src"
+    # The second call leaves the cycle out: #IPO_FAST, the same as the first one's.
+    head = "DEF x( )\nret = RSI_ON(#RELATIVE, #IPO_FAST)\nret = RSI_ON(#RELATIVE)\n"
+    src.write_text(f"{head}ret = {second}\nEND\n")
+    with pytest.raises(InputError) as exc:
+        parse_krl(src)
+    assert str(exc.value) == (
+        f"{src}:4: RSI_ON says {says}, but the one on line 2 says relative, 4 ms: "
+        "the daemon runs one mode and one cycle"
+    )
+    src.write_text(f"{head}END\n")
+    krl = parse_krl(src)
+    assert (krl.mode, krl.cycle_ms, krl.line) == ("relative", 4, 2)
