@@ -95,7 +95,8 @@ def test_the_commissioning_page_in_order(rtctl_cell, rtctl_daemon, tmp_path: Pat
     dry.wait_state("done", timeout_s=200)
     st = program_ended(cell)
     dry.stop()
-    assert st["program_state"] == "done" and st["movecorr_stops"] == 1 and st["rsi_timeouts"] == 0
+    assert st["program_state"] == "done" and st["movecorr_stops"] == 1 and st["rsi_off"]
+    assert st["rsi_timeouts"] == 0  # it ended on Stop, not on silence
     cell.stop()
 
     # 3 and 4. The capture program; first, a start with feedback is refused on identity frames.
@@ -158,5 +159,18 @@ def test_the_commissioning_page_in_order(rtctl_cell, rtctl_daemon, tmp_path: Pat
     nominal_yz = np.array([float(thesis_cut_path().points_mm_deg[0, 1]), TIP_Z_MM])
     d_mm = np.linalg.norm(tool[inside][:, 1:3] - nominal_yz, axis=1)
     rms_mm = float(np.sqrt(np.mean(d_mm**2)))
-    print(f"commissioned cut: true path error RMS {rms_mm:.4f} mm over {len(d_mm)} cycles")
-    assert len(d_mm) > 1000 and rms_mm <= 0.1
+    # The loop puts the tool where the calibrated tracker says the path is; what the fit got wrong
+    # (the robot's own error at the capture poses, taken for the tracker's frame) it cannot see.
+    # So the true error must be the fit's error at the cut, and nothing more: a frame applied
+    # inverted, or a raw sample taken through the frames, would show here as millimetres.
+    # Where the tool truly is when the daemon believes it on the path's middle pose P: the loop
+    # holds T_fit · probe · inv(T_tool_probe fit) on P; the true tool is T_true · probe.
+    P = pose_to_matrix([1525.0, *nominal_yz, *thesis_cut_path().points_mm_deg[0, 3:6]])
+    T_tp = pose_to_matrix(frames["T_tool_probe"])
+    true = pose_to_matrix(TRACKER_FRAME) @ invert(T_fit) @ P @ T_tp
+    expected_mm = float(np.linalg.norm(true[1:3, 3] - P[1:3, 3]))
+    print(
+        f"commissioned cut: true path error RMS {rms_mm:.4f} mm over {len(d_mm)} cycles; "
+        f"the fitted frame's own error there {expected_mm:.4f} mm"
+    )
+    assert len(d_mm) > 1000 and abs(rms_mm - expected_mm) <= 0.1

@@ -58,30 +58,3 @@ def test_the_emulator_runs_each_kits_config_and_ends_the_program_on_stop(rtctl_c
     assert st["replies"] > STOP_AT // 2 and st["wrong_sentype"] == 0 and st["unparsable"] == 0
     assert 0 <= st["cycles"] - received <= st["unanswered_before_connect"]  # sent before the bind, lost
     assert not st["running"]  # the robot program ended; the cell still answers its control port
-
-
-def test_the_daemon_ends_the_kits_robot_program_with_stop_at_the_path_end(rtctl_cell, rtctl_daemon) -> None:  # type: ignore[no-untyped-def]
-    """The whole kit: the emulator configured from the shipped relative-mode XML, the daemon with the
-    cell config's Stop (``rsi.with_stop``), a dry run of the example path at five times its feed:
-    at the end the daemon says Stop 1 and the robot program leaves RSI_MOVECORR() and ends."""
-    xml_file = KRL / "rtctl_relative_ethernet.xml"
-    xml = parse_ethernet_config(xml_file)
-    # RSI_ON is tried again until the daemon is up (the default retry); after Stop it is not.
-    cell = rtctl_cell(
-        "--rsi-config", str(xml_file), "--timeout-cycles", "1000", "--world", "simple",
-        tracker=False, max_seconds=240.0,
-    )  # fmt: skip
-    example = Path(__file__).resolve().parents[2] / "examples" / "thesis-cut.path"
-    daemon = rtctl_daemon(
-        cell,
-        "--path", str(example), "--dry-run", "--feed-scale", "5",
-        config={"rsi": {"with_stop": True, "sentype": xml.sentype}},
-    )  # fmt: skip
-    daemon.wait_state("done", timeout_s=200)
-    deadline = time.monotonic() + 10.0
-    while time.monotonic() < deadline and cell.request("stats")["program_state"] != "done":
-        time.sleep(0.1)
-    st = cell.request("stats")
-    daemon.stop()
-    assert st["program_state"] == "done" and st["movecorr_stops"] == 1 and st["rsi_off"]
-    assert st["rsi_timeouts"] == 0  # it ended on Stop, not on silence
