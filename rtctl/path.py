@@ -3,6 +3,7 @@
 Format ``rtctl-path/1`` (text, one item per line, ``#`` starts a comment)::
 
     format rtctl-path/1
+    frame part                      # optional: the points are in the part frame ([frames] part)
     feed_mm_min 82                  # programmed feed along the path
     static_offset 0 0.28 0 0 0 0     # x y z mm, a b c deg, added to every point (base frame)
     provenance {"model": "data-driven", "error_fraction": 0.22}   # one JSON object
@@ -10,7 +11,9 @@ Format ``rtctl-path/1`` (text, one item per line, ``#`` starts a comment)::
     1500.0 -13.7 800.0 0 180 0
     ...
 
-Points are the *nominal* tool pose (tool centre point) in the robot base frame.  The optional
+Points are the *nominal* tool pose (tool centre point) in the robot base frame, or with ``frame
+part`` in the part's frame, which the daemon takes to the base frame once, when it loads the path
+(rtctl/path_frames.py; ``[frames] part`` says where the part is).  The optional
 ``d*`` columns are per-point offsets (spatially varying compensation) added on top of the static
 offset.  The commanded pose of point i is ``point_i + static_offset + point_offset_i``.
 Every problem is reported with the file, line and field, and such a path never starts.
@@ -32,6 +35,7 @@ from rtctl.errors import PathFileError
 FORMAT = "rtctl-path/1"
 POSE_COLUMNS = ("x_mm", "y_mm", "z_mm", "a_deg", "b_deg", "c_deg")
 OFFSET_COLUMNS = ("dx_mm", "dy_mm", "dz_mm", "da_deg", "db_deg", "dc_deg")
+FRAMES = ("base", "part")
 MAX_ABS_B_DEG = 80.0
 MAX_FEED_MM_MIN = 30000.0  # 0.5 m/s: far above any milling feed; a larger number is a typo
 # Bounds on any coordinate or offset: a cell is metres across, and KUKA angles lie in ±180°.  A
@@ -51,6 +55,7 @@ class ToolPath:
     point_offsets_mm_deg: NDArray[np.float64] | None = None
     provenance: dict[str, object] = field(default_factory=dict)
     source: str = "<memory>"
+    frame: str = "base"  # what the poses and offsets are in: "base" or "part" (FRAMES)
 
     def __post_init__(self) -> None:
         self.points_mm_deg = np.asarray(self.points_mm_deg, dtype=float)
@@ -76,6 +81,10 @@ class ToolPath:
 def validate(path: ToolPath) -> None:
     """Check shapes, finiteness and the feed; raise PathFileError naming the problem."""
     src = path.source
+    if path.frame not in FRAMES:
+        raise PathFileError(
+            f"frame must be one of {', '.join(FRAMES)}", source=src, field="frame", value=path.frame
+        )
     p = path.points_mm_deg
     if p.ndim != 2 or p.shape[1] != 6:
         raise PathFileError("points must be an (N, 6) array of x y z a b c", source=src, field="points")
@@ -181,6 +190,7 @@ def _lines(text: str) -> Iterator[str]:
 def parse_path(text: str, source: str = "<text>") -> ToolPath:
     """Parse the text of a path file (see module docstring)."""
     feed: float | None = None
+    frame = "base"
     static = [0.0] * 6
     provenance: dict[str, object] = {}
     columns: tuple[str, ...] | None = None
@@ -210,6 +220,16 @@ def parse_path(text: str, source: str = "<text>") -> ToolPath:
                 raise PathFileError(
                     f"not a path file: its first line must be 'format {FORMAT}'", source=source, line=lineno
                 )
+            elif key == "frame":
+                if rest not in FRAMES:
+                    raise PathFileError(
+                        f"frame must be one of {', '.join(FRAMES)}",
+                        source=source,
+                        line=lineno,
+                        field="frame",
+                        value=rest,
+                    )
+                frame = rest
             elif key == "feed_mm_min":
                 feed = _numbers(rest.split(), source, lineno, ("feed_mm_min",))[0]
             elif key == "static_offset":
@@ -259,7 +279,7 @@ def parse_path(text: str, source: str = "<text>") -> ToolPath:
         )
     arr = np.concatenate(blocks)
     offsets = arr[:, 6:12] if arr.shape[1] == 12 else None
-    return ToolPath(arr[:, :6], feed, np.array(static), offsets, provenance, source)
+    return ToolPath(arr[:, :6], feed, np.array(static), offsets, provenance, source, frame)
 
 
 def load_path(file: Path | str) -> ToolPath:
@@ -276,6 +296,7 @@ def format_path(path: ToolPath) -> str:
     """The file text of a path (round-trips through :func:`parse_path`)."""
     lines = [
         f"format {FORMAT}",
+        *(["frame part"] if path.frame == "part" else []),  # base: the files before frames existed
         f"feed_mm_min {path.feed_mm_min:.6g}",
         "static_offset " + " ".join(f"{v:.6f}" for v in path.static_offset_mm_deg),
     ]

@@ -80,4 +80,5 @@ def compensated_path(
         if key in nominal.provenance:
             prov[key] = nominal.provenance[key]
     prov.update(provenance or {})
-    return ToolPath(points, nominal.feed_mm_min, static, offsets, prov)
+    # In the nominal's frame: a part-frame plan (its plate given in the part frame too) stays one.
+    return ToolPath(points, nominal.feed_mm_min, static, offsets, prov, frame=nominal.frame)

@@ -36,6 +36,13 @@ def add_subcommands(subparsers: Any) -> None:
     i.add_argument(
         "--chord-tol-mm", type=float, default=0.001, help="arcs become points within this (default 0.001)"
     )
+    i.add_argument(
+        "--frame",
+        choices=("base", "part"),
+        default="base",
+        help="what the file's coordinates are in: the robot's base (default), or the part's frame,"
+        " which the daemon takes through [frames] part when it loads the path (CAM output usually)",
+    )
     i.set_defaults(fn=_import)
 
     e = psub.add_parser("export", help="write an rtctl path as a KRL program (compensation baked in)")
@@ -51,6 +58,8 @@ def add_subcommands(subparsers: Any) -> None:
 
 
 def _import(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from rtctl.errors import InputError
     from rtctl.path import MAX_ABS_B_DEG, MAX_FEED_MM_MIN, format_path
     from rtctl.pathio import import_path
@@ -73,7 +82,7 @@ def _import(args: argparse.Namespace) -> int:
             value=args.tool_abc_deg[1],
         )
     opts = ImportOptions(args.feed_mm_min, tuple(args.tool_abc_deg), args.chord_tol_mm)
-    path = import_path(args.file, opts, args.format)
+    path = replace(import_path(args.file, opts, args.format), frame=args.frame)
     write_atomically({args.out: format_path(path)})
     print(
         f"wrote {args.out}: {len(path.points_mm_deg)} points, {path.length_mm:.3f} mm "
@@ -97,6 +106,14 @@ def _export(args: argparse.Namespace) -> int:
     if args.tool_no < 1 or args.base_no < 0 or not args.cdis_mm >= 0:
         raise InputError("--tool-no >= 1, --base-no >= 0, --cdis-mm >= 0", source="<cli>")
     path = load_path(args.path)
+    if path.frame == "part" and args.base_no == 0:
+        # The robot moves in $BASE: a part-frame path's poses mean nothing in $NULLFRAME.
+        raise InputError(
+            "the path is in the part frame: give --base-no n, the robot's BASE_DATA[n] that holds"
+            " the part frame",
+            source=str(args.path),
+            field="--base-no",
+        )
     files: dict[Path, str] = {}
     if args.krl is not None:
         if args.krl.suffix.lower() != ".src":

@@ -131,6 +131,9 @@ class FramesConfig:
 
     T_base_tracker: Pose6 = IDENTITY  # tracker frame expressed in the robot base frame
     T_tool_probe: Pose6 = IDENTITY  # probe (T-Mac) frame expressed in the tool (TCP) frame
+    # The part's frame in the base: a path file with ``frame part`` is taken through it once, when
+    # loaded (rtctl/path_frames.py); paths in the base frame ignore it.
+    part: Pose6 = IDENTITY
     # Who set these frames ("rtctl calibrate …" writes it); "": the uncalibrated defaults, and a
     # start with tracker feedback is refused (rtctl/runtime/frames_check.py).
     calibrated_by: str = ""

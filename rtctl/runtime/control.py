@@ -29,7 +29,7 @@ import numpy as np
 
 from rtctl.drivers.rsi_protocol import RobotPacket
 from rtctl.drivers.tracker import Tracker
-from rtctl.errors import SafetyError
+from rtctl.errors import PathFileError, SafetyError
 from rtctl.path import ToolPath
 from rtctl.recording import CycleRow
 from rtctl.runtime import commands
@@ -230,6 +230,10 @@ class Controller:
 
     def load_path(self, path: ToolPath) -> None:
         commands.loaded(self._state)  # refused while running or held
+        if path.frame != "base":  # the daemon takes it through [frames] part first (path_frames.py)
+            raise PathFileError(
+                f"the path is in the {path.frame} frame, not the base frame", source=path.source
+            )
         self.path = path
         self._change(commands.loaded)
 

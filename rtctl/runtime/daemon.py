@@ -30,6 +30,7 @@ from rtctl.drivers.spindle import Spindle
 from rtctl.drivers.tracker import Tracker
 from rtctl.errors import DeviceError, PathFileError, RtctlError, SafetyError
 from rtctl.path import ToolPath, load_path
+from rtctl.path_frames import in_base
 from rtctl.pathread import read_path_file
 from rtctl.runtime.capture import take_pair
 from rtctl.runtime.config import Config
@@ -165,11 +166,13 @@ class Daemon:
         Only a whole, valid path reaches the controller; the file is held to the allowed
         directories, a regular file and ``api.max_path_bytes`` (rtctl/pathread.py).  One at a
         time (the worker is one thread): a second ``load`` waits rather than doubling the memory
-        a large file takes.
+        a large file takes.  A path in the part frame comes back in the base frame
+        (``[frames] part``, rtctl/path_frames.py).
         """
         if not isinstance(name, str):
             raise PathFileError("load needs a file name, 'path'", source="<request>")
-        return await self._in_background(read_path_file, name, self.path_dirs, self.cfg.api.max_path_bytes)
+        path = await self._in_background(read_path_file, name, self.path_dirs, self.cfg.api.max_path_bytes)
+        return await self._in_background(in_base, path, self.cfg.frames.part)  # once, off the loop
 
     async def _in_background(self, fn: Callable[..., T], *args: Any) -> T:
         """``fn(*args)`` in the daemon's one worker thread, which runs at ordinary priority."""
@@ -337,7 +340,8 @@ class Daemon:
             link = self.link
             self.watchdog = await stack.enter_async_context(Watchdog(notifier, healthy=lambda: link.healthy))
             if self.path_file is not None:
-                ctl.load_path(await self._in_background(load_path, self.path_file))  # the RSI link is up
+                path = await self._in_background(load_path, self.path_file)  # the RSI link is up
+                ctl.load_path(await self._in_background(in_base, path, self.cfg.frames.part))
                 ctl.command("arm")
             sys.setswitchinterval(0.0005)  # helper threads must hand the GIL back quickly
             notifier.ready(f"RSI on {r.listen_host}:{self.link.bound_port}")
