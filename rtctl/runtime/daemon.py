@@ -209,9 +209,10 @@ class Daemon:
         ctl, link, prep = self.controller, self.link, self.preparer
         if ctl is None or link is None or prep is None:
             raise RtctlError("the daemon is not running yet: no status")
-        return daemon_status(
-            ctl, link, prep, self.recorder, self.spindle, self.telemetry, self.tracker_unused
-        )
+        st = daemon_status(ctl, link, prep, self.recorder, self.spindle, self.telemetry, self.tracker_unused)
+        # Where `load` takes files from (the data directory's paths/ first): the TUI's load dialog
+        # starts there, and an operator sees where to put a file the service may read.
+        return {**st, "path_dirs": [str(d) for d in self.path_dirs]}
 
     # ----- supervisor: everything that must not sit in the cycle -----
     async def _supervise(self) -> None:

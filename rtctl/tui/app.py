@@ -340,7 +340,13 @@ class OperatorApp(App[int]):
         self.push_screen(ConfirmScreen(title, body), answered)
 
     def action_load(self) -> None:
-        initial = self._load_default or str((self.status or {}).get("path") or "")
+        st = self.status or {}
+        # The daemon's paths/ folder, where the service reads files from, when this host has it:
+        # the tree shows it and a bare name typed is taken there.  Else the TUI's directory.
+        dirs = [Path(d) for d in st.get("path_dirs") or [] if isinstance(d, str)]
+        root = dirs[0] if dirs and dirs[0].is_dir() else self.base_dir
+        # The last file loaded, else the daemon's path, else that folder to type a name in.
+        initial = self._load_default or str(st.get("path") or (f"{root}/" if root != self.base_dir else ""))
 
         def chosen(text: str | None) -> None:
             if not text:
@@ -349,7 +355,7 @@ class OperatorApp(App[int]):
             self._load_default = text  # absolute and checked by the dialog (screens.check_path_file)
             self.action_command("load", path=text)
 
-        self.push_screen(LoadScreen(initial, self.base_dir), chosen)
+        self.push_screen(LoadScreen(initial, root), chosen)
 
     async def _send(self, cmd: str, args: dict[str, Any]) -> None:
         # hold/stop are instant in the daemon: no reply soon means it is hung, and the operator

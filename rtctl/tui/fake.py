@@ -82,6 +82,7 @@ EXAMPLE_STATUS: dict[str, Any] = {
     "start_blocker": None,
     "spindle": None,  # no spindle configured (the default): the daemon reports null
     "telemetry": None,  # MQTT off (the default)
+    "path_dirs": ["/var/lib/rtctl/paths"],  # where load takes files from
 }
 
 # The same with a spindle drive and MQTT configured: what the daemon reports for each then.

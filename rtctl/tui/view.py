@@ -52,6 +52,7 @@ KNOWN_FIELDS = frozenset(
         "alarms",
         "recording",
         "start_blocker",
+        "path_dirs",  # not shown: where the load dialog starts (app.py, action_load)
     }
 )
 

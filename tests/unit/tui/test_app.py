@@ -192,6 +192,25 @@ async def test_the_tree_picks_a_path_file_and_shows_only_path_files(tmp_path: Pa
         assert src.calls[-1] == ("load", {"path": str(tmp_path / "cuts" / "wall.path")})
 
 
+async def test_the_dialog_starts_in_the_daemons_paths_folder(tmp_path: Path) -> None:
+    paths = tmp_path / "state" / "paths"  # the service's <data>/paths, which the status names
+    write_path(paths / "part.path")
+    write_path(tmp_path / "elsewhere.path")
+    src = FakeSource(dict(FakeSource().status, state="idle", path=None, path_dirs=[str(paths)]))
+    app = OperatorApp(src, poll_hz=0)
+    app.base_dir = tmp_path
+    async with asyncio.timeout(20), app.run_test(size=SIZE) as pilot:
+        app.apply_status(src.status)  # the poller's first reply
+        await pilot.press("l")
+        assert app.screen.query_one(Input).value == f"{paths}/"
+        tree = app.screen.query_one(PathFileTree)
+        await wait_until(pilot, lambda: tree.root.children, 5, "tree loaded")
+        assert [str(n.label) for n in tree.root.children] == ["part.path"]
+        await pilot.press("ctrl+u", *"part.path", "enter")  # a bare name: taken in that folder
+        await wait_until(pilot, lambda: app.command_log, 5, "load outcome")
+        assert src.calls[-1] == ("load", {"path": str(paths / "part.path")})
+
+
 async def test_unreachable_banner_keeps_the_screen_alive_and_recovers() -> None:
     src = FakeSource()
     app = OperatorApp(src, poll_hz=20)
