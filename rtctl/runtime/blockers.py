@@ -52,6 +52,10 @@ def start_blocker(ctl: Controller, resuming: bool = False) -> Blocker | None:
         reason = check()
         if reason:
             return Blocker(Refusal.PRECONDITION, reason)
+    for check in ctl.arm_checks:
+        reason = check()
+        if reason:
+            return Blocker(Refusal.FRAMES, reason)
     return None
 
 

@@ -51,7 +51,7 @@ from rtctl.runtime.inputs import gather
 from rtctl.runtime.interlocks import InterlockConfig
 from rtctl.runtime.robotsetup import robot_model
 from rtctl.runtime.rsi_session import SESSION_GAP_MS, RsiSession
-from rtctl.runtime.safety import Blocker, Phase, State
+from rtctl.runtime.safety import Blocker, Phase, Refusal, State
 from rtctl.runtime.tool_pose import ToolPoseSource
 
 log = logging.getLogger(__name__)
@@ -120,6 +120,9 @@ class Controller:
         self.path: ToolPath | None = None
         self.stats = CycleStats()
         self.preconditions: list[Check] = list(interlocks.preconditions)
+        # Checked at arm already, and again at start: the cell's frames (frames_check.py).  An arm
+        # the cut could never start from is refused while the operator is still at the cell.
+        self.arm_checks: list[Check] = []
         self.hold_checks: list[Check] = list(interlocks.hold)
         self.retract_checks: list[Check] = list(interlocks.retract)
         self.rsi = RsiSession(config.rsi.cycle_ms)
@@ -241,6 +244,11 @@ class Controller:
         """arm / start / hold / resume / stop / ack, with their preconditions."""
         self.rsi.seal()  # a late reply from before a command is not undone across it
         target = commands.check_command(self._state, name, self.path)
+        if name == "arm":
+            for check in self.arm_checks:
+                reason = check()
+                if reason:
+                    raise SafetyError(f"refused to arm: {reason}", Refusal.FRAMES.value)
         if name in ("start", "resume"):
             blocker = self.start_blocker(resuming=name == "resume")
             if blocker:

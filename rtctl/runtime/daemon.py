@@ -118,7 +118,7 @@ class Daemon:
         interlocks; the frame checks, which read the controller itself, are added to it."""
         record = self.recorder.append if self.recorder else None
         ctl = Controller(self.cfg, tracker, record, interlocks=self._interlocks())
-        ctl.preconditions.extend(frames_blockers(self.cfg, ctl))
+        ctl.arm_checks.extend(frames_blockers(self.cfg, ctl))
         return ctl
 
     # ----- API -----
@@ -343,7 +343,10 @@ class Daemon:
             if self.path_file is not None:
                 path = await self._in_background(load_path, self.path_file)  # the RSI link is up
                 ctl.load_path(await self._in_background(in_base, path, self.cfg.frames.part))
-                ctl.command("arm")
+                try:
+                    ctl.command("arm")
+                except SafetyError as exc:  # uncalibrated frames: loaded, not armed, and said so
+                    ctl.raise_alarm("arm_refused", str(exc))
             sys.setswitchinterval(0.0005)  # helper threads must hand the GIL back quickly
             notifier.ready(f"RSI on {r.listen_host}:{self.link.bound_port}")
             async with asyncio.TaskGroup() as tg:

@@ -1,9 +1,10 @@
-"""Frames that cannot be wrong silently: the start checks that need the cell's frames.
+"""Frames that cannot be wrong silently: the arm and start checks that need the cell's frames.
 
 With tracker feedback the PID steers the robot towards where the tracker says the tool should be.
 With the default identity frames (never calibrated) that is an arbitrary place: the PID would walk
-the tool 0.1 mm a cycle, up to the 3 mm limit, in some direction next to the part.  So a start
-with feedback is refused (a start blocker the status shows while armed) while
+the tool 0.1 mm a cycle, up to the 3 mm limit, in some direction next to the part.  So arming
+with feedback is refused (code ``frames``), and so is a start (the start blocker the status shows
+while armed: the tracker may have moved since), while
 
 - the frames are the uncalibrated defaults (``[frames] calibrated_by`` is empty: ``rtctl
   calibrate`` writes it), or
@@ -12,7 +13,7 @@ with feedback is refused (a start blocker the status shows while armed) while
   tracker locked on the wrong target).
 
 Without feedback (``--dry-run``) neither matters: the robot follows the path open-loop.  The
-checks are preconditions the daemon installs (rtctl/runtime/daemon.py, _install_checks).
+checks are the controller's ``arm_checks``, which the daemon installs (rtctl/runtime/daemon.py).
 """
 
 from __future__ import annotations

@@ -49,6 +49,7 @@ class Refusal(enum.Enum):
     PATH_TOO_FAST = "path_too_fast"  # feed-forward alone over 80 % of limits.step_mm
     ENVELOPE = "envelope"  # a path point outside the correction envelope
     PRECONDITION = "precondition"  # the daemon's own checks: the recorder, the spindle
+    FRAMES = "frames"  # uncalibrated frames, or the tracker and the robot disagree (frames_check.py)
 
 
 @dataclass(frozen=True, slots=True)

@@ -8,10 +8,10 @@ operator selects one program after the other on the smartPAD.  In order:
 
 1. ``rtctl rsi check-config`` the kit against the cell config (systemd/rtctl.toml.example);
 2. the first dry run: no feedback, the path streamed, ``Stop`` at its end ends the robot program;
-3. a start with feedback refused while the frames are the uncalibrated defaults;
+3. arming with feedback refused while the frames are the uncalibrated defaults;
 4. ``rtctl calibrate capture`` at each pose of krl/rtctl_capture.dat, the program moving on at each;
 5. ``rtctl calibrate --pairs`` writes [frames], which must be the tracker's true frame;
-6. with those frames the start is accepted, the cut follows the path, and Stop ends the program.
+6. with those frames arm and start are accepted, the cut follows the path, and Stop ends the program.
 """
 
 from __future__ import annotations
@@ -99,17 +99,15 @@ def test_the_commissioning_page_in_order(rtctl_cell, rtctl_daemon, tmp_path: Pat
     assert st["rsi_timeouts"] == 0  # it ended on Stop, not on silence
     cell.stop()
 
-    # 3 and 4. The capture program; first, a start with feedback is refused on identity frames.
+    # 3 and 4. The capture program; first, arming with feedback is refused on identity frames.
     poses = capture_poses()
     cell = kit_cell(rtctl_cell, "--capture-poses", *poses)
     daemon = rtctl_daemon(cell, config=shared_machine_config({"rsi": rsi, "frames": {"calibrated_by": ""}}))
     daemon.wait_connected()
-    assert daemon.api("load", path=EXAMPLE)["ok"] and daemon.api("arm")["ok"]
-    deadline = time.monotonic() + 20.0
-    while "uncalibrated defaults" not in (refused := daemon.api("start")).get("error", ""):
-        assert not refused["ok"] and time.monotonic() < deadline, refused  # the tracker locking on
-        time.sleep(0.2)
-    assert daemon.api("stop")["ok"]  # back to idle: the pairs are taken with no path armed
+    assert daemon.api("load", path=EXAMPLE)["ok"]
+    refused = daemon.api("arm")
+    assert not refused["ok"] and refused["code"] == "frames", refused
+    assert "uncalibrated defaults" in refused["error"] and daemon.status()["state"] == "idle"
     pairs = tmp_path / "pairs.csv"
     for k in range(len(poses)):
         deadline = time.monotonic() + 20.0
@@ -137,7 +135,7 @@ def test_the_commissioning_page_in_order(rtctl_cell, rtctl_daemon, tmp_path: Pat
     checked = rtctl("rsi", "check-config", str(XML), "--config", str(cell_config))
     assert checked.returncode == 0, checked  # the written config still loads and agrees
 
-    # 6. With the calibrated frames the start is accepted; the cut ends the program with Stop.
+    # 6. With the calibrated frames arm and start are accepted; the cut ends the program with Stop.
     cell = kit_cell(rtctl_cell)
     daemon = rtctl_daemon(
         cell, "--feed-scale", "5", config=shared_machine_config({"rsi": rsi, "frames": frames})
@@ -174,3 +172,15 @@ def test_the_commissioning_page_in_order(rtctl_cell, rtctl_daemon, tmp_path: Pat
         f"the fitted frame's own error there {expected_mm:.4f} mm"
     )
     assert len(d_mm) > 1000 and abs(rms_mm - expected_mm) <= 0.1
+
+
+def test_a_daemon_started_on_a_path_with_uncalibrated_frames_stays_up_idle_and_says_why(  # type: ignore[no-untyped-def]
+    rtctl_cell, rtctl_daemon
+) -> None:
+    cell = rtctl_cell(tracker=False)
+    daemon = rtctl_daemon(cell, "--path", EXAMPLE, config={"frames": {"calibrated_by": ""}})
+    st = daemon.wait_connected()
+    assert st["state"] == "idle" and st["path"] == EXAMPLE  # loaded, not armed
+    alarm = next(a for a in st["alarms"] if a["code"] == "arm_refused")
+    assert "uncalibrated defaults" in alarm["message"]
+    assert cell.request("stats")["replies"] > 0  # and the robot is answered meanwhile
