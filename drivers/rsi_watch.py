@@ -12,8 +12,9 @@ it (``on_stall``, for a stall of ALARM_STALL_MS or more; every stall is logged a
 The first stalled packet is answered late, the next on time: at most two packets go unanswered
 in their cycle.
 
-If the thread cannot answer (the socket fails), or has died, :attr:`ReplyWatch.healthy` is false
-and the daemon stops feeding the systemd watchdog: nothing guards the reply path any more.
+If the thread cannot answer (the socket fails), has died, or has not come round its loop for
+STUCK_MS (alive but starved, or blocked in a call), :attr:`ReplyWatch.healthy` is false and the
+daemon stops feeding the systemd watchdog: nothing guards the reply path any more.
 
 The rule is :class:`StallRule`, a value over times, so it is tested with an injected clock.
 """
@@ -41,6 +42,9 @@ RECV_BYTES = 65536  # a whole UDP datagram: a larger packet is the link's to ref
 # the status's ``reply_watch``.  100 ms is 25 cycles: a quarter of the way to a typical RSI
 # Timeout of 100 missed cycles.
 ALARM_STALL_MS = 100.0
+# The thread comes round its loop every half cycle; one that has not for this long could not have
+# answered within a typical RSI Timeout (100 cycles of 4 ms) either.
+STUCK_MS = 400.0
 
 
 @dataclass(slots=True)
@@ -116,11 +120,14 @@ class ReplyWatch:
         self._back = threading.Event()  # the loop ran again (loop_back)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="rsi-watch", daemon=True)
+        self.beat_ns = time.monotonic_ns()  # the thread's last round of its loop
 
     @property
     def healthy(self) -> bool:
-        """The thread runs and can answer: the daemon feeds the systemd watchdog only then."""
-        return self.failed is None and self._thread.is_alive()
+        """The thread runs, comes round and can answer: the daemon feeds the systemd watchdog
+        only then."""
+        fresh = time.monotonic_ns() - self.beat_ns < STUCK_MS * 1e6
+        return self.failed is None and self._thread.is_alive() and fresh
 
     def start(self, loop: asyncio.AbstractEventLoop) -> None:
         self._loop = loop
@@ -172,6 +179,7 @@ class ReplyWatch:
         half_s = self._cycle_ns / 2e9
         try:
             while not self._stop.is_set():
+                self.beat_ns = time.monotonic_ns()
                 if self._taken_since_ns is None:
                     self._watch(half_s)
                 elif self._back.is_set():

@@ -150,3 +150,31 @@ async def test_a_watch_that_cannot_answer_makes_the_link_unhealthy() -> None:
             await asyncio.sleep(0.005)
         assert not link.healthy
         assert link.watch.failed is not None and "cannot answer" in link.watch.failed
+
+
+async def test_a_watch_alive_but_stuck_makes_the_link_unhealthy_until_it_runs_again() -> None:
+    link = RsiLink(
+        "127.0.0.1",
+        0,
+        "127.0.0.1",
+        OnArrival(),
+        builder_for("ImFree", "cartesian", "RKorr", "AK", False, None),
+    )
+    release = threading.Event()
+    async with link:
+        watch = link.watch
+        assert watch is not None and link.healthy
+        beat = watch._heartbeat
+        # A call the thread makes every round blocks it, as a starved or wedged thread is: alive.
+        watch._heartbeat = lambda: (release.wait(5.0), beat())[1]
+        for _ in range(200):
+            if not link.healthy:
+                break
+            await asyncio.sleep(0.005)
+        assert not link.healthy and watch._thread.is_alive() and watch.failed is None
+        release.set()
+        for _ in range(200):
+            if link.healthy:
+                break
+            await asyncio.sleep(0.005)
+        assert link.healthy  # it came round again: the systemd watchdog is fed again
