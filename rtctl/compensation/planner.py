@@ -144,6 +144,22 @@ def _column_mean_of_max(defl: FloatArray, use: NDArray[np.bool_]) -> float:
     return float(defl.max(axis=1)[use].mean())
 
 
+def inputs_grid(inputs: PlanInputs) -> ComplianceGrid:
+    """The plate's FE compliance grid for ``inputs``: its plate, the material's elastic constants,
+    the mesh and the tool's contact width (not the cutting coefficients: one grid serves every
+    set of coefficients for one plate)."""
+    mat = get_material(inputs.material)
+    return compliance_grid(
+        inputs.geometry(),
+        mat.youngs_modulus_mpa,
+        mat.poisson_ratio,
+        contact_width_mm=engagement(inputs.tool, inputs.cut).contact_width_mm,
+        mesh=inputs.mesh,
+        x_mm=None if inputs.x_mm is None else np.array(inputs.x_mm),
+        z_mm=None if inputs.z_mm is None else np.array(inputs.z_mm),
+    )
+
+
 def plan_model(inputs: PlanInputs, grid: ComplianceGrid | None = None) -> PlanResult:
     """Run the whole model-based plan for one thickness (see the module docstring).
 
@@ -153,24 +169,12 @@ def plan_model(inputs: PlanInputs, grid: ComplianceGrid | None = None) -> PlanRe
     t_start = time.perf_counter()
     geo = inputs.geometry()
     geo.validate()
-    mat = get_material(inputs.material)
+    get_material(inputs.material)  # an unknown material is refused with a grid given too
     eng = engagement(inputs.tool, inputs.cut)
     doc = inputs.cut.radial_depth_mm
     if inputs.exclude_exit_columns < 0:
         raise InputError("must be >= 0", field="exclude_exit_columns", value=inputs.exclude_exit_columns)
-    grid = (
-        grid
-        if grid is not None
-        else compliance_grid(
-            geo,
-            mat.youngs_modulus_mpa,
-            mat.poisson_ratio,
-            contact_width_mm=eng.contact_width_mm,
-            mesh=inputs.mesh,
-            x_mm=None if inputs.x_mm is None else np.array(inputs.x_mm),
-            z_mm=None if inputs.z_mm is None else np.array(inputs.z_mm),
-        )
-    )
+    grid = grid if grid is not None else inputs_grid(inputs)
     t_fe = time.perf_counter()
     heights_tool = grid.z_mm - geo.cut_bottom_mm  # above the tool tip
     forces = force_table(

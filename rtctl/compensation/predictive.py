@@ -27,10 +27,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rtctl.compensation.cell import CellCompliance, cell_track_record, coefficients_id
-from rtctl.compensation.compliance import ComplianceGrid, compliance_grid
+from rtctl.compensation.compliance import ComplianceGrid
 from rtctl.compensation.intervals import Interval, error_interval
 from rtctl.compensation.materials import get_material
-from rtctl.compensation.planner import PlanInputs
+from rtctl.compensation.planner import PlanInputs, inputs_grid
 from rtctl.compensation.predict import FacePrediction, MeanForce, SurfaceModel, mean_force
 from rtctl.compensation.tooling import engagement
 from rtctl.errors import ConvergenceError, NotCompensableError
@@ -267,19 +267,10 @@ class Plate:
 def build_plate(inputs: PlanInputs, grid: ComplianceGrid | None = None) -> Plate:
     """FE grid (unless given, e.g. shared with the thesis recipe's plan) and force table."""
     check_reach(inputs, CellCompliance())
-    geo = inputs.geometry()
-    mat = get_material(inputs.material)
+    get_material(inputs.material)  # an unknown material is refused with a grid given too
     eng = engagement(inputs.tool, inputs.cut)
     if grid is None:
-        grid = compliance_grid(
-            geo,
-            mat.youngs_modulus_mpa,
-            mat.poisson_ratio,
-            contact_width_mm=eng.contact_width_mm,
-            mesh=inputs.mesh,
-            x_mm=None if inputs.x_mm is None else np.array(inputs.x_mm),
-            z_mm=None if inputs.z_mm is None else np.array(inputs.z_mm),
-        )
+        grid = inputs_grid(inputs)
     force = mean_force(
         inputs.tool, inputs.cut, inputs.cutting_coefficients(), max(3.0 * inputs.cut.radial_depth_mm, 2.0)
     )

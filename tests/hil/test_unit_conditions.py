@@ -44,21 +44,17 @@ EXAMPLE = REPO / "examples" / "thesis-cut.path"
 SETUP = r"""
 set -eu
 mount --make-rprivate /
-targets=$(for p in / "$REPO" "$PREFIX"; do findmnt -no TARGET -T "$p"; done | sort -u)
-# PrivateTmp's fresh /tmp covers where the test's directories are: stage them on a tmpfs first.
+# PrivateTmp's fresh /tmp covers what lies under it: stage what the daemon needs on a tmpfs first,
+# the test's directories, and the checkout and its interpreter when they live under /tmp (a
+# fresh clone in a temporary directory), where an installed unit's never would.
 mount -t tmpfs -o mode=0700 stage /mnt
-for n in state runtime conf notify; do mkdir "/mnt/$n"; done
-mount --bind "$STATE" /mnt/state
-mount --bind "$RUNTIME" /mnt/runtime
-mount --bind "$CONF" /mnt/conf
-mount --bind "$NOTIFYDIR" /mnt/notify
+keep="$STATE $RUNTIME $CONF $NOTIFYDIR"
+for p in "$REPO" "$PREFIX"; do case "$p" in /tmp/*) keep="$keep $p" ;; esac; done
+i=0; for p in $keep; do i=$((i + 1)); mkdir "/mnt/$i"; mount --bind "$p" "/mnt/$i"; done
 mount -t tmpfs -o mode=1777 privatetmp /tmp
-mkdir -p "$STATE" "$RUNTIME" "$CONF" "$NOTIFYDIR"
-mount --bind /mnt/state "$STATE"
-mount --bind /mnt/runtime "$RUNTIME"
-mount --bind /mnt/conf "$CONF"
-mount --bind /mnt/notify "$NOTIFYDIR"
+i=0; for p in $keep; do i=$((i + 1)); mkdir -p "$p"; mount --bind "/mnt/$i" "$p"; done
 umount -R /mnt
+targets=$(for p in / "$REPO" "$PREFIX"; do findmnt -no TARGET -T "$p"; done | sort -u)
 # ProtectSystem=strict: everything read-only but the state and the runtime directory.
 for t in $targets "$CONF" "$NOTIFYDIR"; do mount -o remount,bind,ro "$t"; done
 for p in "$REPO" "$PREFIX" "$CONF"; do
