@@ -245,6 +245,8 @@ class Controller:
         self.rsi.seal()  # a late reply from before a command is not undone across it
         target = commands.check_command(self._state, name, self.path)
         if name == "arm":
+            if self.release_session:  # this session is told to Stop: its program is leaving RSI
+                raise SafetyError("refused to arm: the robot is moving on from a capture pose", "state")
             for check in self.arm_checks:
                 reason = check()
                 if reason:

@@ -70,6 +70,9 @@ def test_a_pair_is_the_reported_pose_and_the_raw_sample_and_ends_the_session() -
     assert b.ctl.release_session  # Stop 1 until the robot leaves this session
     with pytest.raises(SafetyError, match="pair is taken"):
         take_pair(b.ctl, b.t_s, move_on=True)
+    b.ctl.load_path(thesis_cut_path())
+    with pytest.raises(SafetyError, match="moving on from a capture pose"):
+        b.ctl.command("arm")  # the robot program is leaving this session
     b.packet()
     assert b.ctl.release_session  # the same session: still Stop
     b.packet(gap_ms=SESSION_GAP_MS + 1500)  # RSI off, the PTP to the next pose, RSI on
