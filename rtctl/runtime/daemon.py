@@ -50,6 +50,12 @@ from rtctl.runtime.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
 
+# How long another thread (the recorder's writer, the reply watch) may hold the GIL once the loop
+# wants it: the robot's reply waits that long at worst.  At 0.5 ms the daemon's p99.9 reply
+# latency was 1.86x the bare echo's, at 0.1 ms 1.12x (rtctl bench cycle, paired 150 s windows,
+# BENCHMARKS.md); CPython's default is 5 ms.
+GIL_SWITCH_S = 0.0001
+
 T = TypeVar("T")
 SIGTERM_GRACE_S = 0.3  # keep answering "hold" this long after SIGTERM before closing the socket
 
@@ -184,7 +190,7 @@ class Daemon:
         """Reachability, joint limits and singularities of the loaded path, off the event loop.
 
         The IK of every point takes tens of milliseconds: in a worker thread the RSI cycle keeps
-        its slot (the GIL switch interval is 0.5 ms).  Raises RobotModelError naming the first
+        its slot (the GIL switch interval is 0.1 ms, GIL_SWITCH_S).  Raises RobotModelError naming the first
         bad point.
         """
         ctl = self.controller
@@ -347,7 +353,7 @@ class Daemon:
                     ctl.command("arm")
                 except SafetyError as exc:  # uncalibrated frames: loaded, not armed, and said so
                     ctl.raise_alarm("arm_refused", str(exc))
-            sys.setswitchinterval(0.0005)  # helper threads must hand the GIL back quickly
+            sys.setswitchinterval(GIL_SWITCH_S)  # helper threads must hand the GIL back quickly
             notifier.ready(f"RSI on {r.listen_host}:{self.link.bound_port}")
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(self._supervise(), name="supervisor")

@@ -19,6 +19,7 @@ import pytest
 from rtctl.drivers.rsi import RsiLink, builder_for
 from rtctl.runtime.config import Config
 from rtctl.runtime.control import Controller
+from rtctl.runtime.daemon import GIL_SWITCH_S
 from rtctl.runtime.prepared import ReplyPreparer
 from rtctl.testing.plugin import HilCell, shared_machine_cell
 
@@ -61,7 +62,7 @@ async def one_stall(cell: HilCell) -> tuple[int, dict[str, object], Controller, 
 
 def test_a_blocked_loop_costs_the_robot_at_most_two_replies_and_is_an_alarm(rtctl_cell) -> None:  # type: ignore[no-untyped-def]
     before = sys.getswitchinterval()
-    sys.setswitchinterval(0.0005)  # the daemon's (rtctl/runtime/daemon.py)
+    sys.setswitchinterval(GIL_SWITCH_S)  # the daemon's (rtctl/runtime/daemon.py)
     try:
         for attempt in range(3):
             cell = rtctl_cell(*shared_machine_cell(), tracker=False)

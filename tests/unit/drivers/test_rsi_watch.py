@@ -18,6 +18,7 @@ import pytest
 
 from rtctl.drivers.rsi import RsiLink, builder_for
 from rtctl.drivers.rsi_watch import StallRule
+from rtctl.runtime.daemon import GIL_SWITCH_S
 from tests.unit.drivers.test_rsi_link import GOOD, OnArrival
 
 CYCLE_NS = 4_000_000
@@ -80,9 +81,9 @@ class Robot(threading.Thread):
 @pytest.fixture
 def daemon_switch_interval() -> Iterator[None]:
     """The daemon's GIL switch interval (rtctl/runtime/daemon.py): threads hand the GIL back in
-    0.5 ms.  With Python's 5 ms a thread may keep the loop waiting a whole cycle."""
+    0.1 ms (GIL_SWITCH_S).  With Python's 5 ms a thread may keep the loop waiting a whole cycle."""
     before = sys.getswitchinterval()
-    sys.setswitchinterval(0.0005)
+    sys.setswitchinterval(GIL_SWITCH_S)
     yield
     sys.setswitchinterval(before)
 
