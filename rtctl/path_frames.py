@@ -20,12 +20,19 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from rtctl.errors import PathFileError
 from rtctl.geometry import matrix_to_pose, pose_to_matrix
 from rtctl.path import ToolPath
 
 
 def _poses_in_base(T_base_part: NDArray[np.float64], poses: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.array([matrix_to_pose(T_base_part @ pose_to_matrix(p)) for p in poses])
+
+
+def require_base(path: ToolPath) -> None:
+    """PathFileError unless ``path`` is in the base frame (the controller's only one)."""
+    if path.frame != "base":
+        raise PathFileError(f"the path is in the {path.frame} frame, not the base frame", source=path.source)
 
 
 def in_base(path: ToolPath, T_base_part: tuple[float, ...]) -> ToolPath:

@@ -15,6 +15,18 @@ if TYPE_CHECKING:
     from rtctl.runtime.control import Controller
 
 
+def arm_blocker(ctl: Controller) -> Blocker | None:
+    """Why the loaded path may not be armed now, or None: the frames (frames_check.py), checked
+    again at start, and a session told to Stop (its capture program is leaving RSI)."""
+    if ctl.rsi.released:
+        return Blocker(Refusal.STATE, "the robot is moving on from a capture pose")
+    for check in ctl.arm_checks:
+        reason = check()
+        if reason:
+            return Blocker(Refusal.FRAMES, reason)
+    return None
+
+
 def start_blocker(ctl: Controller, resuming: bool = False) -> Blocker | None:
     """Why motion may not start now (``resuming``: after a hold), or None."""
     path = ctl.path

@@ -47,7 +47,7 @@ def take_pair(ctl: Controller, now_s: float, move_on: bool) -> dict[str, Any]:
             "rsi.with_stop is off, so the robot program cannot be told to move on; set it "
             "(the kit's ETHERNET config has the Stop element) or capture with --stay"
         )
-    if ctl.release_session:
+    if ctl.rsi.released:
         raise refuse("this pose's pair is taken; the robot is moving on to the next pose")
     blocker = ctl.rsi.blocker(now_s)
     if blocker is not None:
@@ -79,7 +79,7 @@ def take_pair(ctl: Controller, now_s: float, move_on: bool) -> dict[str, Any]:
         "tracker_age_ms": round(age_ms, 2),
     }
     if move_on:
-        ctl.release_session = True
+        ctl.rsi.released = True
         if ctl.on_drop is not None:  # a prepared reply says Stop 0: prepare it again
             ctl.on_drop()
     return pair

@@ -29,11 +29,12 @@ import numpy as np
 
 from rtctl.drivers.rsi_protocol import RobotPacket
 from rtctl.drivers.tracker import Tracker
-from rtctl.errors import PathFileError, SafetyError
+from rtctl.errors import SafetyError
 from rtctl.path import ToolPath
+from rtctl.path_frames import require_base
 from rtctl.recording import CycleRow
 from rtctl.runtime import commands
-from rtctl.runtime.blockers import Envelope, start_blocker
+from rtctl.runtime.blockers import Envelope, arm_blocker, start_blocker
 from rtctl.runtime.config import Config
 from rtctl.runtime.cycle import (
     ZERO6,
@@ -46,12 +47,11 @@ from rtctl.runtime.cycle import (
     cycle_params,
     step,
 )
-from rtctl.runtime.estimation import PoseEstimator
 from rtctl.runtime.inputs import gather
 from rtctl.runtime.interlocks import InterlockConfig
 from rtctl.runtime.robotsetup import robot_model
-from rtctl.runtime.rsi_session import SESSION_GAP_MS, RsiSession
-from rtctl.runtime.safety import Blocker, Phase, Refusal, State
+from rtctl.runtime.rsi_session import RsiSession
+from rtctl.runtime.safety import Blocker, Phase, State
 from rtctl.runtime.tool_pose import ToolPoseSource
 
 log = logging.getLogger(__name__)
@@ -130,9 +130,6 @@ class Controller:
         self.last_q_deg: tuple[float, ...] | None = None  # ASPos (or AIPos) of the last packet
         self._rsol: tuple[float, ...] | None = None  # the last packet's RSol (None: not sent)
         self.last_rist: tuple[float, ...] | None = None  # the last packet's RIst (None: not sent)
-        # Stop 1 in every reply until this RSI session ends: ``rtctl calibrate capture`` has its
-        # pair, and the capture program's RSI_MOVECORR() returns to move on (rtctl/runtime/capture.py).
-        self.release_session = False
         self._last_delta: tuple[float, ...] = ZERO6  # the last increment sent
         self.generation = 0
         self._outstanding: Prepared | None = None  # prepared, neither sent nor discarded yet
@@ -203,18 +200,6 @@ class Controller:
     def total(self, value: np.ndarray) -> None:
         self.rsi.total = value
 
-    @property
-    def total_joint_deg(self) -> np.ndarray:
-        return self.rsi.total_joint_deg
-
-    @property
-    def tracker(self) -> Tracker | None:
-        return self.pose_source.tracker
-
-    @property
-    def estimator(self) -> PoseEstimator | None:
-        return self.pose_source.estimator
-
     def robot_connected(self, now: float) -> bool:
         """Packets are arriving on an RSI session steady enough for motion to start."""
         return self.rsi.blocker(now) is None
@@ -222,7 +207,7 @@ class Controller:
     def hold_correction(self) -> tuple[float, ...]:
         """The reply that keeps the robot still in the configured RSI mode."""
         if self._params.absolute:
-            return tuple(float(v) for v in (self.total_joint_deg if self._params.joint else self.total))
+            return tuple(float(v) for v in (self.rsi.total_joint_deg if self._params.joint else self.total))
         return ZERO6
 
     def after_reply(self) -> None:
@@ -233,10 +218,7 @@ class Controller:
 
     def load_path(self, path: ToolPath) -> None:
         commands.loaded(self._state)  # refused while running or held
-        if path.frame != "base":  # the daemon takes it through [frames] part first (path_frames.py)
-            raise PathFileError(
-                f"the path is in the {path.frame} frame, not the base frame", source=path.source
-            )
+        require_base(path)  # the daemon takes a part-frame path through [frames] part first
         self.path = path
         self._change(commands.loaded)
 
@@ -244,15 +226,8 @@ class Controller:
         """arm / start / hold / resume / stop / ack, with their preconditions."""
         self.rsi.seal()  # a late reply from before a command is not undone across it
         target = commands.check_command(self._state, name, self.path)
-        if name == "arm":
-            if self.release_session:  # this session is told to Stop: its program is leaving RSI
-                raise SafetyError("refused to arm: the robot is moving on from a capture pose", "state")
-            for check in self.arm_checks:
-                reason = check()
-                if reason:
-                    raise SafetyError(f"refused to arm: {reason}", Refusal.FRAMES.value)
-        if name in ("start", "resume"):
-            blocker = self.start_blocker(resuming=name == "resume")
+        if name in ("arm", "start", "resume"):
+            blocker = arm_blocker(self) if name == "arm" else self.start_blocker(name == "resume")
             if blocker:
                 raise SafetyError(f"refused to {name}: {blocker}", blocker.code.value)
 
@@ -342,7 +317,8 @@ class Controller:
         self._outstanding = None
         self._state = st.state
         self._packet_in(pkt, t_rx_ns / 1e9)
-        rejected = self.estimator.rejected if self.estimator is not None else -1
+        est = self.pose_source.estimator
+        rejected = est.rejected if est is not None else -1
         self._book(st, st.undo, st.row._replace(t_rx_ns=t_rx_ns, est_rejected=rejected))
 
     def held(self, pkt: RobotPacket, t_rx_ns: int, t_tx_ns: int) -> None:
@@ -388,8 +364,6 @@ class Controller:
         """What the packet tells: the robot's session, its commanded pose and joint angles."""
         self.stats.cycles += 1
         rsi = self.rsi
-        if self.release_session and rsi.last_ipoc is not None and pkt.ipoc - rsi.last_ipoc > SESSION_GAP_MS:
-            self.release_session = False  # the robot switched RSI off and on: a new session
         if rsi.on_packet(pkt, now):
             self._last_delta = ZERO6
             t_s = self.clock()

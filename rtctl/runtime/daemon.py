@@ -123,7 +123,9 @@ class Daemon:
         """The loop's controller (with the robot model ``[robot]`` describes), built with its
         interlocks; the frame checks, which read the controller itself, are added to it."""
         record = self.recorder.append if self.recorder else None
-        ctl = Controller(self.cfg, tracker, record, interlocks=self._interlocks())
+        ctl = Controller(
+            self.cfg, tracker, record, interlocks=interlocks(self.cfg, self.recorder, self.spindle)
+        )
         ctl.arm_checks.extend(frames_blockers(self.cfg, ctl))
         return ctl
 
@@ -364,29 +366,6 @@ class Daemon:
         log.info("daemon stopped")
         return 0
 
-    def _interlocks(self) -> Interlocks:
-        """The recorder's and the spindle's checks: no cut we cannot record, none into a faulted
-        or stalled spindle (which also backs the tool off the wall)."""
-        pre: list[Check] = []
-        hold: list[Check] = []
-        retract: list[Check] = []
-        if self.recorder is not None:
-            rec = self.recorder
-            pre.append(lambda: rec.error)
-            hold.append(lambda: rec.error)
-        if self.spindle is None:
-            return Interlocks(tuple(pre), tuple(hold))
-        sp = self.spindle
-        interlock = self.cfg.interlock.interlock()
-
-        def may_start() -> str | None:
-            ok, why = interlock.may_start(sp.state(), time.monotonic())
-            return None if ok else why
-
-        pre.append(may_start)
-        retract.append(lambda: interlock.must_hold(sp.state(), time.monotonic()))
-        return Interlocks(tuple(pre), tuple(hold), tuple(retract), self.cfg.interlock)
-
     async def _mqtt_command(self, name: str, args: dict[str, Any]) -> None:
         """Authenticated MQTT commands (rtctl/runtime/telemetry.py allows only status, hold and stop)."""
         ctl = self.controller
@@ -396,3 +375,27 @@ class Daemon:
             ctl.command(name)
         except SafetyError as exc:
             log.warning("MQTT command %s refused: %s", name, exc)
+
+
+def interlocks(cfg: Config, recorder: Recorder | None, spindle: Spindle | None) -> Interlocks:
+    """The recorder's and the spindle's checks: no cut we cannot record, none into a faulted or
+    stalled spindle (which also backs the tool off the wall)."""
+    pre: list[Check] = []
+    hold: list[Check] = []
+    retract: list[Check] = []
+    if recorder is not None:
+        rec = recorder
+        pre.append(lambda: rec.error)
+        hold.append(lambda: rec.error)
+    if spindle is None:
+        return Interlocks(tuple(pre), tuple(hold))
+    sp = spindle
+    interlock = cfg.interlock.interlock()
+
+    def may_start() -> str | None:
+        ok, why = interlock.may_start(sp.state(), time.monotonic())
+        return None if ok else why
+
+    pre.append(may_start)
+    retract.append(lambda: interlock.must_hold(sp.state(), time.monotonic()))
+    return Interlocks(tuple(pre), tuple(hold), tuple(retract), cfg.interlock)

@@ -166,8 +166,8 @@ class ReplyPreparer:
         """Stop 1 in the reply (RSI_MOVECORR returns on the robot): the path has been done for
         ``rsi.stop_settle_ms``.  Only DONE ends the robot's motion: a hold or a fault keeps the
         robot in RSI, held still, for the operator to resume or abort.  ``rtctl calibrate
-        capture`` ends a session too, once its pair is taken (Controller.release_session)."""
-        return self._done_replies >= self._stop_after or self.ctl.release_session
+        capture`` ends a session too, once its pair is taken (RsiSession.released)."""
+        return self._done_replies >= self._stop_after or self.ctl.rsi.released
 
     def held(self, pkt: RobotPacket, t_rx_ns: int, t_tx_ns: int) -> None:
         """The reply watch answered this packet "stay still" while the loop stalled (``watch``):

@@ -60,6 +60,9 @@ class RsiSession:
         # The notes of the increments this packet's <Delay> took back, oldest first.
         self.lost: list[object] = []
         self.restarts = 0  # sessions after the first
+        # Stop 1 in every reply until this session ends: ``rtctl calibrate capture`` has its
+        # pair, and the capture program's RSI_MOVECORR() returns to move on (capture.py).
+        self.released = False
         # (receive time, IPOC) of this session's latest packets: the robot's clock, see robot_ms_since.
         self._clock: deque[tuple[float, int]] = deque(maxlen=64)
         self.last_rx_mono_s = 0.0
@@ -71,6 +74,8 @@ class RsiSession:
         prev_delay, self.last_delay = self.last_delay, pkt.delay or 0
         self.lost = []
         last = self.last_ipoc
+        if self.released and last is not None and pkt.ipoc - last > SESSION_GAP_MS:
+            self.released = False  # the robot left RSI_MOVECORR(), switched RSI off and on
         new = last is None or pkt.ipoc <= last or pkt.ipoc - last > RSI_RESTART_GAP_MS
         if new:
             self._open(pkt)

@@ -67,7 +67,7 @@ def daemon_status(
 
 def tracker_status(ctl: Controller, unused: str | None, now: float) -> dict[str, Any] | None:
     """None: no tracker and feedback on (a start is refused); ``used`` False: feedback off."""
-    tr = ctl.tracker
+    tr = ctl.pose_source.tracker
     out: dict[str, Any] = {"used": unused is None}
     if unused is not None:
         out["not_used"] = unused

@@ -67,19 +67,19 @@ def test_a_pair_is_the_reported_pose_and_the_raw_sample_and_ends_the_session() -
     # Raw: the tracker frame's numbers, not the configured frames applied to them.
     assert np.allclose(pair["tracker_mm"], PROBE_IN_TRACKER[:3])
     assert pair["tracker_age_ms"] == 0.0
-    assert b.ctl.release_session  # Stop 1 until the robot leaves this session
+    assert b.ctl.rsi.released  # Stop 1 until the robot leaves this session
     with pytest.raises(SafetyError, match="pair is taken"):
         take_pair(b.ctl, b.t_s, move_on=True)
     b.ctl.load_path(thesis_cut_path())
     with pytest.raises(SafetyError, match="moving on from a capture pose"):
         b.ctl.command("arm")  # the robot program is leaving this session
     b.packet()
-    assert b.ctl.release_session  # the same session: still Stop
+    assert b.ctl.rsi.released  # the same session: still Stop
     b.packet(gap_ms=SESSION_GAP_MS + 1500)  # RSI off, the PTP to the next pose, RSI on
-    assert not b.ctl.release_session
+    assert not b.ctl.rsi.released
     b.steady()
     assert take_pair(b.ctl, b.t_s, move_on=False)["ipoc"] == b.ipoc
-    assert not b.ctl.release_session  # --stay: the program stays at this pose
+    assert not b.ctl.rsi.released  # --stay: the program stays at this pose
 
 
 @pytest.mark.parametrize(
@@ -111,7 +111,7 @@ def test_a_pair_that_cannot_be_trusted_is_refused_naming_why(case: str, why: str
     with pytest.raises(SafetyError, match=why) as err:
         take_pair(b.ctl, b.t_s, move_on=True)
     assert err.value.code == "capture"
-    assert not b.ctl.release_session  # refused: the robot stays at the pose
+    assert not b.ctl.rsi.released  # refused: the robot stays at the pose
 
 
 def test_captured_rows_read_back_as_pairs_with_their_joints(tmp_path: Path) -> None:

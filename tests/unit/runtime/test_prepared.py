@@ -266,7 +266,7 @@ def test_with_the_estimator_on_the_prepared_reply_steers_at_19_ms_and_holds_at_2
     the reply computed on arrival does, and the same cycle.  (The two robots' poses are not
     compared to the bit here: each predicts to its own instant, and their paths part by µm.)"""
     rig = Rig(estimator=True)
-    assert Config().control.estimator and rig.dut.ctl.estimator is not None
+    assert Config().control.estimator and rig.dut.ctl.pose_source.estimator is not None
     assert rig.dut.ctl.cfg.limits.tracker_stale_ms == 20.0
     rig.into_the_cut()
     rig.step()

@@ -464,7 +464,7 @@ def test_auto_resume_waits_for_the_estimate_to_settle_and_never_over_a_spindle_f
     assert cell.ctl.state is State.HOLD
     cycles = cell.run_until(lambda: cell.ctl.state is State.RUNNING, 500)
     assert cycles * 4 >= need  # not before `need` accepted 1 kHz samples
-    assert cell.ctl.estimator is not None and cell.ctl.estimator.settled
+    assert cell.ctl.pose_source.estimator is not None and cell.ctl.pose_source.estimator.settled
     # The same with the spindle faulted meanwhile: held, whatever the tracker does.
     spindle_fault: list[str | None] = [None]
     cell.ctl.retract_checks.append(lambda: spindle_fault[0])
