@@ -3,6 +3,7 @@ daemon's own preconditions; the controller refuses ``start`` and ``resume`` on t
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -20,10 +21,15 @@ def arm_blocker(ctl: Controller) -> Blocker | None:
     again at start, and a session told to Stop (its capture program is leaving RSI)."""
     if ctl.rsi.released:
         return Blocker(Refusal.STATE, "the robot is moving on from a capture pose")
-    for check in ctl.arm_checks:
+    return first_reason(ctl.arm_checks, Refusal.FRAMES)
+
+
+def first_reason(checks: Iterable[Callable[[], str | None]], code: Refusal) -> Blocker | None:
+    """The first of ``checks`` that gives a reason, as a blocker with ``code``; else None."""
+    for check in checks:
         reason = check()
         if reason:
-            return Blocker(Refusal.FRAMES, reason)
+            return Blocker(code, reason)
     return None
 
 
@@ -60,15 +66,9 @@ def start_blocker(ctl: Controller, resuming: bool = False) -> Blocker | None:
                 f"path point {bad} is outside the correction envelope "
                 f"(±{lim.envelope_mm:g} mm, ±{lim.envelope_deg:g}°) around the robot's start pose",
             )
-    for check in ctl.preconditions:
-        reason = check()
-        if reason:
-            return Blocker(Refusal.PRECONDITION, reason)
-    for check in ctl.arm_checks:
-        reason = check()
-        if reason:
-            return Blocker(Refusal.FRAMES, reason)
-    return None
+    return first_reason(ctl.preconditions, Refusal.PRECONDITION) or first_reason(
+        ctl.arm_checks, Refusal.FRAMES
+    )
 
 
 class Envelope:

@@ -79,7 +79,5 @@ def take_pair(ctl: Controller, now_s: float, move_on: bool) -> dict[str, Any]:
         "tracker_age_ms": round(age_ms, 2),
     }
     if move_on:
-        ctl.rsi.released = True
-        if ctl.on_drop is not None:  # a prepared reply says Stop 0: prepare it again
-            ctl.on_drop()
+        ctl.release_session()
     return pair

@@ -128,7 +128,7 @@ class Controller:
         self.rsi = RsiSession(config.rsi.cycle_ms)
         self.pose_source.robot_ms_since = self.rsi.robot_ms_since  # a sample's age on the robot's clock
         self.last_q_deg: tuple[float, ...] | None = None  # ASPos (or AIPos) of the last packet
-        self._rsol: tuple[float, ...] | None = None  # the last packet's RSol (None: not sent)
+        self.last_rsol: tuple[float, ...] | None = None  # the last packet's RSol (None: not sent)
         self.last_rist: tuple[float, ...] | None = None  # the last packet's RIst (None: not sent)
         self._last_delta: tuple[float, ...] = ZERO6  # the last increment sent
         self.generation = 0
@@ -185,11 +185,6 @@ class Controller:
     def p0(self) -> np.ndarray | None:
         """The robot's pose at RSI_ON (RIst of the session's first packet)."""
         return self.rsi.p0
-
-    @property
-    def last_rsol(self) -> tuple[float, ...] | None:
-        """The last packet's RSol: where the robot was sent (None: its packets carry none)."""
-        return self._rsol
 
     @property
     def total(self) -> np.ndarray:
@@ -249,6 +244,11 @@ class Controller:
         path, p0 = self.path, self.p0
         return None if path is None or p0 is None else self.envelope.first_outside(path, p0)
 
+    def release_session(self) -> None:
+        """Stop 1 in every reply until this RSI session ends (``rtctl calibrate capture``)."""
+        self.rsi.released = True
+        self._change(lambda s: s)  # a reply prepared before says Stop 0: it is made again
+
     def raise_alarm(self, code: str, message: str) -> None:
         t_s = self.clock()
         log.warning("alarm %s: %s", code, message)
@@ -278,7 +278,7 @@ class Controller:
         now = t_rx_ns / 1e9
         self._outstanding = None  # a reply prepared for this packet is not sent
         self._packet_in(pkt, now)
-        inputs = gather(self, now, self._rsol, self.last_q_deg, pkt.ipoc, t_rx_ns, reply)
+        inputs = gather(self, now, self.last_rsol, self.last_q_deg, pkt.ipoc, t_rx_ns, reply)
         st = step(self._params, self._state, inputs)
         self._state = st.state
         self._book(st, st.undo, st.row)
@@ -298,7 +298,8 @@ class Controller:
         if self.rsi.last_ipoc is None:
             return "first"
         self.pose_source.after_reply()  # every sample so far into the estimator
-        rsol = [r + d for r, d in zip(self._rsol, self._last_delta)] if self._rsol is not None else None
+        last = self.last_rsol
+        rsol = [r + d for r, d in zip(last, self._last_delta)] if last is not None else None
         st = step(self._params, self._state, gather(self, t_due_ns / 1e9, rsol, None, ipoc, 0, "prepared"))
         p = Prepared(ipoc, t_due_ns, self.rsi.last_delay, self.generation, st.reply, st)
         self._outstanding = p
@@ -374,7 +375,7 @@ class Controller:
             reason = rsi.cycle_mismatch()  # say at once what the packets show is misconfigured
             if reason:
                 self.raise_alarm("rsi_config", reason)
-        self._rsol = pkt.rsol
+        self.last_rsol = pkt.rsol
         self.last_rist = pkt.rist
         self.last_q_deg = pkt.aspos if pkt.aspos is not None else pkt.aipos
         if rsi.lost:

@@ -61,7 +61,9 @@ class Bench:
 def test_a_pair_is_the_reported_pose_and_the_raw_sample_and_ends_the_session() -> None:
     b = Bench()
     b.steady()
+    generation = b.ctl.generation
     pair = take_pair(b.ctl, b.t_s, move_on=True)
+    assert b.ctl.generation > generation  # a reply prepared with Stop 0 is not sent: made again
     assert pair["robot_mm"] == list(POSE[:3]) and pair["robot_abc_deg"] == list(POSE[3:])
     assert pair["robot_joints_deg"] == list(Q_DEG)
     # Raw: the tracker frame's numbers, not the configured frames applied to them.
