@@ -133,14 +133,14 @@ async def test_a_blocked_event_loop_is_an_alarm_and_every_packet_still_gets_one_
     assert longest >= 60, held  # 75 packets in 0.3 s, less the one or two before the takeover
 
 
+def idle_link() -> RsiLink:
+    """A link on loopback with its watch, which no robot sends to."""
+    builder = builder_for("ImFree", "cartesian", "RKorr", "AK", False, None)
+    return RsiLink("127.0.0.1", 0, "127.0.0.1", OnArrival(), builder)
+
+
 async def test_a_watch_that_cannot_answer_makes_the_link_unhealthy() -> None:
-    link = RsiLink(
-        "127.0.0.1",
-        0,
-        "127.0.0.1",
-        OnArrival(),
-        builder_for("ImFree", "cartesian", "RKorr", "AK", False, None),
-    )
+    link = idle_link()
     async with link:
         assert link.healthy
         assert link.watch is not None
@@ -154,13 +154,7 @@ async def test_a_watch_that_cannot_answer_makes_the_link_unhealthy() -> None:
 
 
 async def test_a_watch_alive_but_stuck_makes_the_link_unhealthy_until_it_runs_again() -> None:
-    link = RsiLink(
-        "127.0.0.1",
-        0,
-        "127.0.0.1",
-        OnArrival(),
-        builder_for("ImFree", "cartesian", "RKorr", "AK", False, None),
-    )
+    link = idle_link()
     release = threading.Event()
     async with link:
         watch = link.watch
