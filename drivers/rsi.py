@@ -161,8 +161,8 @@ class RsiLink:
             t_rx = time.monotonic_ns()
         self.heartbeat_ns = t_rx
         watch = self.watch
-        if watch is not None and watch.busy:
-            watch.drain()  # what it answered while the loop stalled is booked first, in order
+        if watch is not None and watch.busy and self._superseded(watch, data, addr, t_rx):
+            return
         c = self.counters
         if addr[0] != self.robot_address:
             c.foreign += 1
@@ -221,9 +221,34 @@ class RsiLink:
             corr = replies.hold()
         self._send(self.builder.build(ipoc, corr, replies.stop()), addr, ipoc, t_rx)
 
+    def _superseded(self, watch: ReplyWatch, data: bytes, addr: tuple[str | object, ...], t_rx: int) -> bool:
+        """Book what the reply watch answered while the loop stalled, in IPOC order with this
+        datagram; True if the watch answered a later cycle than this one, which then is done.
+
+        The loop may have read this datagram just before it was held up, and the watch, finding
+        the next ones waiting, answered them meanwhile: the robot has had the answer to a later
+        cycle.  This one is answered "stay still" now (late, like the watch's first; a late reply
+        the robot takes as a later cycle's moves nothing) and booked as the watch's are, before
+        theirs, so the recording and the RSI session see the cycles in the robot's order.
+        """
+        answered = watch.take_answered()
+        ipoc = extract_ipoc(data) if addr[0] == self.robot_address else None
+        earlier = [a for a in answered if ipoc is None or a.ipoc <= ipoc]
+        later = [a for a in answered if ipoc is not None and a.ipoc > ipoc]
+        for a in earlier:
+            self._booked(a.data, a.t_rx_ns, a.t_tx_ns)
+        if ipoc is None or not later:
+            return False
+        self._sendto(self.builder.build(ipoc, self.replies.hold()), addr)
+        self._booked(data, t_rx, time.monotonic_ns())
+        for a in later:
+            self._booked(a.data, a.t_rx_ns, a.t_tx_ns)
+        return True
+
     def _booked(self, data: bytes, t_rx: int, t_tx: int) -> None:
-        """A packet the reply watch answered "stay still" (drivers/rsi_watch.py), booked once the
-        loop runs again, as if this loop had answered it: counted, and recorded."""
+        """A packet answered "stay still" by the reply watch (drivers/rsi_watch.py), or late by
+        the loop once the watch had answered a later one, booked as if this loop had answered it
+        in its cycle: counted, and recorded."""
         c = self.counters
         c.received += 1
         c.replied += 1

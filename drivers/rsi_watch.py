@@ -31,6 +31,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from rtctl.drivers.rsi_protocol import ReplyBuilder, extract_ipoc
 
@@ -78,6 +79,15 @@ class StallRule:
         return now_ns - self._since_ns >= self.cycle_ns
 
 
+class Answered(NamedTuple):
+    """A packet the watch answered "stay still": for the loop to book."""
+
+    ipoc: int
+    data: bytes
+    t_rx_ns: int
+    t_tx_ns: int
+
+
 @dataclass(slots=True)
 class WatchCounters:
     stalls: int = 0  # times the thread took the socket over
@@ -108,7 +118,7 @@ class ReplyWatch:
         # The packets it answered (datagram, receive and send time, monotonic ns), for the loop
         # to book once it runs again: the recording holds every robot packet (``book``).
         self._book = book
-        self._answered: deque[tuple[bytes, int, int]] = deque(maxlen=100_000)
+        self._answered: deque[Answered] = deque(maxlen=100_000)
         # Held by the thread from reading a packet until it is in ``_answered``, and by the loop
         # to hand the socket back or take the answered ones: a packet the thread has read is
         # always booked before any later one the loop reads, so the recording stays in IPOC order.
@@ -161,18 +171,23 @@ class ReplyWatch:
     @property
     def busy(self) -> bool:
         """The thread holds the socket, or answered packets the loop has not booked yet: the
-        loop calls :meth:`drain` before it handles a datagram of its own."""
+        loop takes them (:meth:`take_answered`) before it handles a datagram of its own."""
         return self._taken_since_ns is not None or bool(self._answered)
 
-    def drain(self) -> None:
-        """On the loop: book the packets the watch answered, oldest first (one it is answering
-        right now included: this waits the few microseconds until it has sent the reply)."""
+    def take_answered(self) -> list[Answered]:
+        """On the loop: the packets the watch answered and nobody booked yet, oldest first (one
+        it is answering right now included: this waits the few microseconds until it has sent
+        the reply)."""
         with self._lock:
             answered = list(self._answered)
             self._answered.clear()
+        return answered
+
+    def drain(self) -> None:
+        """On the loop: book the packets the watch answered, oldest first."""
         if self._book is not None:
-            for data, t_rx, t_tx in answered:
-                self._book(data, t_rx, t_tx)
+            for a in self.take_answered():
+                self._book(a.data, a.t_rx_ns, a.t_tx_ns)
 
     def _run(self) -> None:
         _one_step_up()
@@ -230,7 +245,7 @@ class ReplyWatch:
             if ipoc is None:
                 continue  # the link does not answer one either (drivers/rsi.py)
             self._sock.sendto(self._builder.build(ipoc, self._hold()), socket.MSG_DONTWAIT, addr)
-            self._answered.append((data, t_rx, time.monotonic_ns()))
+            self._answered.append(Answered(ipoc, data, t_rx, time.monotonic_ns()))
             self.counters.answered += 1
 
 

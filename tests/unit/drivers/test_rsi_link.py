@@ -19,6 +19,7 @@ class OnArrival:
     def __init__(self, broken: bool = False) -> None:
         self.packets: list[RobotPacket] = []  # computed on arrival
         self.watched: list[RobotPacket] = []  # answered by the reply watch, booked after
+        self.booked: list[int] = []  # the IPOCs of both, in the order they were booked
         self.broken = broken
 
     def take(self, ipoc: int, delay: int | None, t_rx_ns: int) -> bytes | None:
@@ -31,6 +32,7 @@ class OnArrival:
         if self.broken:
             raise ZeroDivisionError("bug")
         self.packets.append(pkt)
+        self.booked.append(pkt.ipoc)
         return (0.01, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def hold(self) -> tuple[float, ...]:
@@ -41,6 +43,7 @@ class OnArrival:
 
     def held(self, pkt: RobotPacket, t_rx_ns: int, t_tx_ns: int) -> None:
         self.watched.append(pkt)
+        self.booked.append(pkt.ipoc)
 
     def after_reply(self) -> None:
         pass

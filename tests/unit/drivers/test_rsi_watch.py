@@ -19,7 +19,7 @@ import pytest
 from rtctl.drivers.rsi import RsiLink, builder_for
 from rtctl.drivers.rsi_watch import StallRule
 from rtctl.runtime.daemon import GIL_SWITCH_S
-from tests.unit.drivers.test_rsi_link import GOOD, OnArrival
+from tests.unit.drivers.test_rsi_link import GOOD, OnArrival, sender
 
 CYCLE_NS = 4_000_000
 
@@ -173,3 +173,45 @@ async def test_a_watch_alive_but_stuck_makes_the_link_unhealthy_until_it_runs_ag
                 break
             await asyncio.sleep(0.005)
         assert link.healthy  # it came round again: the systemd watchdog is fed again
+
+
+@pytest.mark.usefixtures("daemon_switch_interval")
+async def test_a_packet_the_loop_read_before_it_stalled_is_booked_before_the_watchs_later_ones() -> None:
+    """The loop reads IPOC 1004 and is held up before it handles it; the watch answers 1008 to
+    1016 meanwhile.  The robot has had later answers: 1004 gets "stay still", and the bookings
+    (the recording, the RSI session) stay in the robot's order."""
+    link = idle_link()
+    robot = sender("127.0.0.1")
+    packet = lambda ipoc: GOOD.replace(b"{}", str(ipoc).encode())  # noqa: E731
+    async with link:
+        assert link.watch is not None
+        to_link = ("127.0.0.1", link.bound_port)
+        robot.sendto(packet(1000), to_link)
+        for _ in range(200):
+            await asyncio.sleep(0.002)
+            if link.counters.replied:
+                break
+        # From here the loop is held up: 1004 is "read", and the next three wait in the socket.
+        for ipoc in (1008, 1012, 1016):
+            robot.sendto(packet(ipoc), to_link)
+            time.sleep(0.004)
+        end = time.monotonic() + 5.0
+        while link.watch.counters.answered < 3 and time.monotonic() < end:
+            time.sleep(0.002)
+        assert link.watch.counters.answered == 3
+        link._on_datagram(packet(1004), ("127.0.0.1", robot.getsockname()[1]))
+        replies = link.replies
+        assert isinstance(replies, OnArrival)
+        assert replies.booked == [1000, 1004, 1008, 1012, 1016]
+        assert [p.ipoc for p in replies.packets] == [1000]  # 1004 was not computed: it is too late
+        assert link.counters.received == link.counters.replied == 5
+    answers: dict[int, bytes] = {}
+    while True:
+        try:
+            data = robot.recv(4096)
+        except BlockingIOError:
+            break
+        answers[int(data.split(b"<IPOC>")[1].split(b"</IPOC>")[0])] = data
+    robot.close()
+    assert sorted(answers) == [1000, 1004, 1008, 1012, 1016]
+    assert all(b'X="0.00000"' in answers[i] for i in (1004, 1008, 1012, 1016))  # "stay still"
