@@ -9,7 +9,7 @@ if [ "${1:-}" = "--fast" ]; then
   [ -x .venv/bin/pytest ] || bash scripts/setup.sh  # a venv made by scripts/demo.sh has no test tools
   # Fewer property examples and a 5 s coverage-guided box (CI runs 150 examples and 15 s).
   export HYPOTHESIS_PROFILE="${HYPOTHESIS_PROFILE:-fast}" RTCTL_FUZZ_SECONDS="${RTCTL_FUZZ_SECONDS:-5}"
-  # The unit tests marked slow (over ~5 s each: FE convergence, whole CLI plans) run in the full suite.
+  # The unit tests marked slow (over ~2 s each: FE convergence, whole CLI plans, the report in a browser) run in the full suite.
   exec .venv/bin/python -m pytest -q -m "not slow" tests/unit tests/fuzz rtctl drivers sim "$@"
 fi
 need=()

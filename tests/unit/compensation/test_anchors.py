@@ -16,6 +16,8 @@ from rtctl.compensation.cell import CellCompliance
 from rtctl.compensation.planner import PlanInputs, PlanResult, plan_model
 from rtctl.compensation.predictive import PredictiveResult, build_plate, predictive_plans
 
+pytestmark = pytest.mark.slow  # a module fixture of several seconds: the full suite's
+
 
 @pytest.fixture(scope="module")
 def thesis_4mm() -> tuple[PlanResult, PredictiveResult]:

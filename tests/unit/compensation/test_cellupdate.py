@@ -30,6 +30,8 @@ from rtctl.path import ToolPath
 
 from .conftest import FAST
 
+pytestmark = pytest.mark.slow  # a module fixture of several seconds: the full suite's
+
 TRUE = CellCompliance(vise_rad_per_n_mm=1.8e-6, translational_mm_per_n=1e-4)
 WHERE = CutGeometry(plate_start_x_mm=1500.0, vise_z_mm=TIP_Z_MM - 10.0, tool_radius_mm=12.7)
 X, Z = (a.ravel() for a in np.meshgrid(np.arange(2.0, 48.0, 2.0), np.arange(11.0, 44.0, 2.0), indexing="ij"))

@@ -44,6 +44,7 @@ def test_equilibrium_static_offset_zeroes_the_mean_error(plans: dict[float, Plan
     assert by["thesis compliant"]["mean_error_mm"] > 0
 
 
+@pytest.mark.slow
 def test_robot_compliance_in_series_increases_the_error() -> None:
     c_yy = 2e-4  # mm/N, a stiff-ish robot
     base = plan_model(PlanInputs(thickness_mm=6.0, **FAST))
@@ -57,6 +58,7 @@ def test_robot_compliance_in_series_increases_the_error() -> None:
     assert 0.8 * c_yy * peak < extra <= c_yy * peak + 1e-9
 
 
+@pytest.mark.slow
 def test_not_compensable_is_reported_not_raised() -> None:
     # A very thin wall: the rigid model's eps >= 1 is a note (and no depth), the compliant one answers.
     r = plan_model(PlanInputs(thickness_mm=1.6, cut=CutConditions(radial_depth_mm=0.5), **FAST))

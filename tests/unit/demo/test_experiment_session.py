@@ -143,6 +143,7 @@ s.scan("uncompensated 4 mm")
 """
 
 
+@pytest.mark.slow
 def test_a_scan_is_seeded_the_same_in_every_run() -> None:
     # Three interpreters with different string hashing, as three runs of the demo have: the scan
     # of the same name must see the same scanner noise, so that a rerun reproduces the table.

@@ -118,6 +118,7 @@ def test_every_column_and_figure_is_in_the_page_and_nothing_comes_from_outside(
     assert "rtctl demo --quick" in text and "feed x12" in text
 
 
+@pytest.mark.slow
 @needs_chromium
 def test_the_report_loads_offline_and_every_figure_is_drawn(
     report: tuple[Path, dict[str, Any]], tmp_path: Path
@@ -135,6 +136,7 @@ def test_the_report_loads_offline_and_every_figure_is_drawn(
     assert 2.0 < w / h < 5.0
 
 
+@pytest.mark.slow
 @needs_chromium
 def test_the_screenshot_check_catches_a_blank_and_a_broken_figure(
     report: tuple[Path, dict[str, Any]], tmp_path: Path

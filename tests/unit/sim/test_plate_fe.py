@@ -45,6 +45,7 @@ def test_refining_the_twin_mesh_1_5x_changes_top_and_mean_deflection_by_under_2_
     assert fine[0] > base[0]  # a displacement FE model is too stiff: it converges from below
 
 
+@pytest.mark.slow
 def test_a_full_width_cantilever_plate_lies_between_plate_and_beam_bounds() -> None:
     # 50 x 45 x 4 mm, clamped along z = 0, 1 N of traction across the full width on the top band
     # [43.75, 45] mm, read at the top.  Euler-Bernoulli plane strain (the wide plate's bending
