@@ -1,6 +1,7 @@
 """``rtctl calibrate --pairs FILE --config FILE``: fit the cell frames and write them to the config.
 
-(``rtctl calibrate capture --out FILE`` takes the pairs: rtctl/calibration_capture.py.)
+(``rtctl calibrate capture --out FILE`` takes the pairs: rtctl/calibration_capture.py;
+``rtctl calibrate local ...`` is the local calibration: rtctl/localcal_cli.py.)
 
 With a points-only pairs file (see :func:`rtctl.calibration.read_pairs_csv`) it fits
 ``T_base_tracker``; with orientation columns it fits ``T_base_tracker`` and ``T_tool_probe``
@@ -18,6 +19,7 @@ import datetime as dt
 import numpy as np
 
 from rtctl import calibration_capture as capture
+from rtctl import localcal_cli as local
 from rtctl.calibration import (
     PairsData,
     fit_base_tracker_and_tool_probe,
@@ -34,8 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "action",
         nargs="?",
-        choices=("capture",),
-        help="capture: take one pair from the running daemon (rtctl/calibration_capture.py)",
+        choices=("capture", "local"),
+        help="capture: take one pair from the running daemon (rtctl/calibration_capture.py); "
+        "local: a local calibration, to cut without the tracker (rtctl/localcal_cli.py)",
     )
     parser.add_argument("--pairs", metavar="FILE", help="CSV of robot/tracker pairs")
     parser.add_argument("--config", metavar="FILE", help="TOML config to update ([frames])")
@@ -50,6 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--dry-run", action="store_true", help="fit and report, do not write the config")
     capture.add_arguments(parser)
+    local.add_arguments(parser)
 
 
 def _fit(data: PairsData, min_spread_mm: float) -> tuple[dict[str, np.ndarray], list[str], float]:
@@ -78,6 +82,8 @@ def _fit(data: PairsData, min_spread_mm: float) -> tuple[dict[str, np.ndarray], 
 def run(args: argparse.Namespace) -> int:
     if args.action == "capture":
         return capture.run(args)
+    if args.action == "local":
+        return local.run(args)
     for name in ("pairs", "config"):
         if getattr(args, name) is None:
             raise CalibrationError(

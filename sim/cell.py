@@ -100,7 +100,7 @@ def add_arguments(p: argparse.ArgumentParser, tracker: bool = True) -> None:
         type=_pose,
         metavar="X,Y,Z,A,B,C",
         help="run the capture program (krl/rtctl_capture.src): RSI on at each pose in turn (mm, deg,"
-        " base frame), the next after each Stop (needs --rsi-config and --world simple)",
+        " base frame), the next after each Stop (needs --rsi-config)",
     )
     if tracker:
         _add_cut_arguments(p)
@@ -225,8 +225,6 @@ def make_world(args: argparse.Namespace) -> World:
     if args.world == "model":
         from rtctl.sim.robot_world import ModelWorld
 
-        if args.capture_poses:
-            raise SystemExit("--capture-poses needs --world simple (its PTP moves have no joint model)")
         return ModelWorld(
             start_pose=tuple(args.start_pose), error_seed=args.error_seed, T_base_tracker=T_base_tracker
         )

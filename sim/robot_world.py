@@ -66,6 +66,14 @@ class ModelWorld(World):
         self._q_pipe = deque([self.q_act.copy()] * (self.servo.dead_cycles + 1))
         self.start_pose = self.robot.tool_pose_in_base(self.q_act)
 
+    def ptp(self, pose: Vec | tuple[float, ...]) -> None:
+        """The robot program moved the robot with RSI off (a PTP): it stands on ``pose``, in the
+        configuration connected to where it was (the controller's nominal inverse kinematics)."""
+        q = self.robot.inverse_kinematics(np.asarray(pose, float), self.q_act)
+        self.q_act = q.copy()
+        self.reset_robot(self.robot.tool_pose_in_base(q))
+        self._update_outputs()
+
     def robot_step(self, dt_s: float, correction_total: Vec, joint: bool = False) -> None:
         if joint:
             self.q_cmd = self.q_start + correction_total

@@ -1,0 +1,297 @@
+"""``rtctl calibrate local plan|capture|fit|apply``: a local calibration, to cut without the tracker.
+
+In order, on a cell that has a tracker for the calibration (docs/local-calibration.md):
+
+1. ``plan --path P --out plan.json --krl DIR``: N poses over the path's box, checked on the robot
+   model, and the robot program that visits them (``rtctl_local.src``/``.dat``);
+2. ``capture --plan plan.json --out pairs.csv``: with that program running and the daemon idle,
+   one pair at each pose, in order (the frame calibration's capture, ``rtctl calibrate capture``);
+3. ``fit --pairs pairs.csv --plan plan.json --config rtctl.toml --out local.json``: the error
+   model, its residual and its held-out residual (rtctl/robot/localcal.py), through the calibrated
+   ``[frames]`` of the config;
+4. ``apply PATH --local local.json --out OUT``: the path with the predicted error taken out, as
+   per-point offsets; the daemon then streams it with feedback off (``--dry-run``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rtctl.calibration import PairsData, read_pairs_csv
+from rtctl.calibration_capture import append_row, existing_rows, row_values
+from rtctl.errors import CalibrationError
+from rtctl.geometry import invert, pose_to_matrix, quat_wxyz_to_rot
+from rtctl.path import ToolPath, load_path, save_path
+from rtctl.robot.localcal import (
+    DEFAULT_MARGIN_MM,
+    Box,
+    LocalModel,
+    PosePlan,
+    fit_local,
+    load_local,
+    plan_poses,
+)
+from rtctl.robot.localkrl import write_local_program
+from rtctl.robot.model import THESIS_HOME_Q_DEG
+
+PLAN_FORMAT = "rtctl-local-plan/1"
+AT_POSE_MM = 1.0  # a captured pose this far from the plan's: the robot runs another program
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``rtctl calibrate local`` (with the frame calibration's own)."""
+    parser.add_argument(
+        "step", nargs="?", choices=("plan", "capture", "fit", "apply"), help="local: the step"
+    )
+    parser.add_argument("file", nargs="?", help="apply: the path file to compensate")
+    parser.add_argument("--path", help="plan: the path to calibrate around (rtctl-path/1, base frame)")
+    parser.add_argument("--poses", type=int, default=30, help="plan: how many poses (default 30)")
+    parser.add_argument(
+        "--margin-mm",
+        type=float,
+        default=DEFAULT_MARGIN_MM,
+        help="plan: the box around the path (default 10)",
+    )
+    parser.add_argument("--krl", type=Path, metavar="DIR", help="plan: write rtctl_local.src/.dat here")
+    parser.add_argument("--plan", type=Path, metavar="FILE", help="capture, fit: the plan (plan --out)")
+    parser.add_argument("--local", type=Path, metavar="FILE", help="apply: the local model (fit --out)")
+    parser.add_argument(
+        "--allow-extrapolation", action="store_true", help="apply: warn, not refuse, outside the volume"
+    )
+    parser.add_argument(
+        "--pose-timeout-s",
+        type=float,
+        default=60.0,
+        help="capture: wait this long for each pose (default 60)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    steps = {"plan": _plan, "capture": _capture, "fit": _fit, "apply": _apply}
+    if args.step is None:
+        raise CalibrationError("rtctl calibrate local needs a step: plan, capture, fit or apply")
+    return steps[args.step](args)
+
+
+def _need(args: argparse.Namespace, *names: str) -> None:
+    for name in names:
+        if getattr(args, name) is None:
+            raise CalibrationError(f"rtctl calibrate local {args.step} needs --{name.replace('_', '-')}")
+
+
+# ----- plan -----
+
+
+def _plan(args: argparse.Namespace) -> int:
+    from rtctl.runtime.config import load_config
+    from rtctl.runtime.robotsetup import robot_model
+
+    _need(args, "path", "out")
+    path = _base_path(args.path)
+    cfg = load_config(args.config)
+    robot = robot_model(cfg.robot)
+    if robot is None:
+        raise CalibrationError("a pose plan needs a robot model (robot.model is 'none')", field="robot.model")
+    plan = plan_poses(robot, path.commanded_mm_deg, args.poses, THESIS_HOME_Q_DEG, args.margin_mm)
+    _save_plan(args.out, plan, str(args.path))
+    lo, hi = plan.box.lo_mm, plan.box.hi_mm
+    box = ", ".join(f"{a} {lo[k]:.1f}..{hi[k]:.1f}" for k, a in enumerate("xyz"))
+    print(
+        f"{args.out}: {len(plan.poses_mm_deg)} poses in {box} mm; each reachable, inside the joint "
+        "limits, away from singularities"
+    )
+    if args.krl is not None:
+        for f in write_local_program(args.krl, plan.poses_mm_deg, plan.q_deg):
+            print(f"wrote {f}")
+    return 0
+
+
+def _base_path(file: str) -> ToolPath:
+    path = load_path(file)
+    if path.frame != "base":
+        raise CalibrationError(
+            "the local calibration works in the robot's base frame; this path is in the part frame "
+            "(export it in the base frame first)",
+            source=file,
+            field="frame",
+            value=path.frame,
+        )
+    return path
+
+
+def _save_plan(out: Path, plan: PosePlan, source: str) -> None:
+    data = {
+        "format": PLAN_FORMAT,
+        "path": source,
+        "box_lo_mm": plan.box.lo_mm.tolist(),
+        "box_hi_mm": plan.box.hi_mm.tolist(),
+        "poses_mm_deg": np.round(plan.poses_mm_deg, 4).tolist(),
+        "joints_deg": np.round(plan.q_deg, 4).tolist(),
+    }
+    out.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+
+
+def load_plan(file: Path) -> tuple[Box, np.ndarray]:
+    """The plan's box and poses (N, 6); every problem names the file."""
+    src = str(file)
+    try:
+        data = json.loads(file.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise CalibrationError(f"cannot read the plan: {exc.strerror}", source=src) from exc
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CalibrationError(f"not a JSON file: {exc}", source=src) from exc
+    if not isinstance(data, dict) or data.get("format") != PLAN_FORMAT:
+        raise CalibrationError(
+            f"not a {PLAN_FORMAT} file (rtctl calibrate local plan)", source=src, field="format"
+        )
+    try:
+        lo, hi = np.asarray(data["box_lo_mm"], float), np.asarray(data["box_hi_mm"], float)
+        poses = np.asarray(data["poses_mm_deg"], float)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CalibrationError(f"missing or not numbers: {exc}", source=src) from None
+    if lo.shape != (3,) or hi.shape != (3,) or poses.ndim != 2 or poses.shape[1] != 6:
+        raise CalibrationError("box_lo_mm, box_hi_mm: 3 numbers; poses_mm_deg: rows of 6", source=src)
+    if not (np.all(np.isfinite(poses)) and np.all(hi > lo)):
+        raise CalibrationError("the box is empty or a pose is not finite", source=src)
+    return Box(lo, hi), poses
+
+
+# ----- capture -----
+
+
+def _capture(args: argparse.Namespace) -> int:
+    from rtctl.api import DaemonUnreachable, call_first, client_socket_paths
+
+    _need(args, "plan", "out")
+    _box, poses = load_plan(args.plan)
+    done = len(existing_rows(args.out))  # a capture interrupted goes on where it stopped
+    paths = (args.socket,) if args.socket else client_socket_paths()
+    for k in range(done, len(poses)):
+        deadline = time.monotonic() + args.pose_timeout_s
+        while True:
+            try:
+                _p, reply = asyncio.run(call_first(paths, "pair", stay=False))
+            except (DaemonUnreachable, OSError, TimeoutError) as exc:
+                print(f"rtctl: the daemon did not answer: {exc}", file=sys.stderr)
+                return 1
+            if reply.get("ok"):
+                break
+            why = str(reply.get("error"))
+            if _final(why) or time.monotonic() > deadline:
+                print(f"rtctl: pose {k + 1} of {len(poses)}: {why}", file=sys.stderr)
+                return 1
+            time.sleep(0.2)  # the robot is on its way to the pose, or settling
+        pair: dict[str, Any] = reply["pair"]
+        off_mm = float(np.linalg.norm(np.asarray(pair["robot_mm"]) - poses[k, :3]))
+        if off_mm > AT_POSE_MM:
+            print(
+                f"rtctl: pose {k + 1}: the robot stood {off_mm:.1f} mm from the plan's pose, not "
+                f"captured: is the plan's program (rtctl_local.src) the one running?",
+                file=sys.stderr,
+            )
+            return 1
+        n = append_row(args.out, f"local{k + 1}", row_values(pair))
+        print(f"{args.out}: row {n} of {len(poses)}", flush=True)
+    return 0
+
+
+def _final(why: str) -> bool:
+    """A refusal that waiting does not end (the daemon armed, a SEND list without RIst, ...)."""
+    return any(s in why for s in ("capture only while idle", "carry no", "with_stop is off"))
+
+
+# ----- fit -----
+
+
+def measured_tool_mm(data: PairsData, T_base_tracker: np.ndarray, T_tool_probe: np.ndarray) -> np.ndarray:
+    """(N, 3) where the tracker saw the tool, in the base frame, through the calibrated frames."""
+    if data.tracker_quat_wxyz is None:  # a reflector at the TCP
+        return np.asarray((T_base_tracker[:3, :3] @ data.tracker_mm.T).T + T_base_tracker[:3, 3], float)
+    out = np.empty((len(data.line), 3))
+    T_probe_tool = invert(T_tool_probe)
+    for i, (p, q) in enumerate(zip(data.tracker_mm, data.tracker_quat_wxyz, strict=True)):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = quat_wxyz_to_rot(q), p
+        out[i] = (T_base_tracker @ T @ T_probe_tool)[:3, 3]
+    return out
+
+
+def _fit(args: argparse.Namespace) -> int:
+    from rtctl.runtime.config import load_config
+
+    _need(args, "pairs", "plan", "config", "out")
+    cfg = load_config(args.config)
+    if not cfg.frames.calibrated_by:
+        raise CalibrationError(
+            "the [frames] are the uncalibrated defaults: calibrate the frames first (rtctl calibrate "
+            "--pairs), the local model is measured through them",
+            source=str(args.config),
+            field="frames.calibrated_by",
+        )
+    box, _poses = load_plan(args.plan)
+    data = read_pairs_csv(args.pairs)
+    measured = measured_tool_mm(
+        data, pose_to_matrix(cfg.frames.T_base_tracker), pose_to_matrix(cfg.frames.T_tool_probe)
+    )
+    model = fit_local(data.robot_mm, measured, box, source=args.pairs)
+    err = np.linalg.norm(measured - data.robot_mm, axis=1)
+    args.out.write_text(json.dumps(model.to_json(), indent=1) + "\n", encoding="utf-8")
+    print(
+        f"{args.pairs}: {model.n_poses} poses; the robot's error there {np.sqrt(np.mean(err**2)):.4f} mm RMS "
+        f"(max {err.max():.4f}); the local model's residual {model.rms_fit_mm:.4f} mm RMS, held out "
+        f"(leave-one-out) {model.rms_loo_mm:.4f} mm RMS, max {model.max_loo_mm:.4f} mm"
+    )
+    print(f"wrote {args.out}")
+    return 0
+
+
+# ----- apply -----
+
+
+def _apply(args: argparse.Namespace) -> int:
+    _need(args, "file", "local", "out")
+    path = _base_path(args.file)
+    model: LocalModel = load_local(args.local)
+    commanded = path.commanded_mm_deg
+    try:
+        _moved, offsets = model.compensate(commanded, allow_extrapolation=args.allow_extrapolation)
+    except CalibrationError as exc:
+        raise CalibrationError(str(exc), source=args.file) from None
+    outside = model.box.outside_mm(commanded[:, :3])
+    if np.any(outside > 0.5):
+        print(
+            f"rtctl: warning: {int(np.sum(outside > 0.5))} points outside the calibrated volume "
+            f"(up to {outside.max():.1f} mm): their offsets are extrapolated",
+            file=sys.stderr,
+        )
+    before = path.point_offsets_mm_deg if path.point_offsets_mm_deg is not None else np.zeros_like(offsets)
+    size = np.linalg.norm(offsets[:, :3], axis=1)
+    provenance = dict(path.provenance)
+    provenance["robot_local"] = {
+        "model": str(args.local),
+        "held_out_rms_mm": round(model.rms_loo_mm, 4),
+        "offset_max_mm": round(float(size.max()), 4),
+        "mode": "open loop, compensated: run with feedback off (rtctl run --dry-run)",
+    }
+    out = ToolPath(
+        points_mm_deg=path.points_mm_deg,
+        feed_mm_min=path.feed_mm_min,
+        static_offset_mm_deg=path.static_offset_mm_deg,
+        point_offsets_mm_deg=before + offsets,
+        provenance=provenance,
+        source=str(args.out),
+    )
+    save_path(out, args.out)
+    print(
+        f"{args.out}: {len(offsets)} points, the robot's predicted error taken out "
+        f"({size.mean():.4f} mm mean, {size.max():.4f} mm max)"
+    )
+    return 0
