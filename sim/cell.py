@@ -102,6 +102,9 @@ def add_arguments(p: argparse.ArgumentParser, tracker: bool = True) -> None:
         help="run the capture program (krl/rtctl_capture.src): RSI on at each pose in turn (mm, deg,"
         " base frame), the next after each Stop (needs --rsi-config)",
     )
+    p.add_argument(
+        "--ptp-s", type=float, default=1.5, help="with --capture-poses: how long each PTP move takes (s)"
+    )
     if tracker:
         _add_cut_arguments(p)
         p.add_argument(
@@ -159,6 +162,7 @@ def krc4_config(args: argparse.Namespace) -> Krc4Config:
         max_seconds=args.max_seconds,
         rsi_retry_s=args.rsi_retry_s,
         capture_poses=tuple(args.capture_poses or ()),
+        ptp_s=args.ptp_s,
     )
     if args.rsi_config is None:
         return cfg

@@ -1,0 +1,131 @@
+"""Cutting without the tracker: a local calibration through the daemon, then the path open loop.
+
+docs/local-calibration.md walked against the emulators: ``rtctl calibrate local plan`` writes the
+poses and their robot program; the KRC4 emulator (its model world: the twin's robot with its own
+kinematic error, sim/robot_error.py) runs that program from the written .dat; ``rtctl calibrate
+local capture`` takes one pair per pose from the daemon; ``fit`` and ``apply`` make the path; the
+daemon streams it with the tracker out of the loop (``--dry-run``).  The truth is the twin's true
+tool, which neither the daemon nor the fit sees.
+
+The air cut measures the robot's kinematic error only: no cutting force deflects the arm here
+(the identified stiffness of issue 31's second part is not built).
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from rtctl.rsi_config import parse_ethernet_config
+from rtctl.testing.plugin import shared_machine_cell, shared_machine_config
+from tests.hil.test_sgm import cut_deviation
+
+pytestmark = pytest.mark.hil
+
+REPO = Path(__file__).resolve().parents[2]
+XML = REPO / "krl" / "rtctl_relative_ethernet.xml"
+EXAMPLE = str(REPO / "examples" / "thesis-cut.path")
+POSES = 24  # the issue's budget is 50; 24 keep the test short and still hold the goal
+
+
+def rtctl(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "rtctl.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        check=False,
+    )
+
+
+def dat_poses(dat: Path) -> list[str]:
+    """XLOC[1..n] of the written program, as the emulator's X,Y,Z,A,B,C."""
+    found = re.findall(
+        r"XLOC\[(\d+)\]=\{X ([-\d.]+),Y ([-\d.]+),Z ([-\d.]+),A ([-\d.]+),B ([-\d.]+),C ([-\d.]+)",
+        dat.read_text(),
+    )
+    return [",".join(p[1:]) for p in sorted(found, key=lambda p: int(p[0]))]
+
+
+def rms(d: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
+
+
+def open_loop_cut(rtctl_cell: Any, rtctl_daemon: Any, path: str) -> np.ndarray:
+    cell = rtctl_cell(*shared_machine_cell())
+    daemon = rtctl_daemon(
+        cell, "--path", path, "--dry-run", "--feed-scale", "5", config=shared_machine_config()
+    )
+    daemon.wait_state("done", timeout_s=200)
+    cell.request("rsi_off")
+    truth = cell.request("truth")
+    daemon.stop()
+    cell.stop()
+    return cut_deviation(truth)
+
+
+def test_a_local_calibration_takes_the_robots_error_out_of_a_cut_without_the_tracker(  # type: ignore[no-untyped-def]
+    rtctl_cell, rtctl_daemon, tmp_path: Path
+) -> None:
+    planned = rtctl(
+        "calibrate", "local", "plan", "--path", EXAMPLE, "--poses", str(POSES),
+        "--out", str(tmp_path / "plan.json"), "--krl", str(tmp_path / "krl"),
+    )  # fmt: skip
+    assert planned.returncode == 0, planned.stderr
+    poses = dat_poses(tmp_path / "krl" / "rtctl_local.dat")
+    assert len(poses) == POSES
+
+    # The plan's program on the robot; the daemon idle, answering; one capture for all poses.
+    xml = parse_ethernet_config(XML)
+    rsi = {"with_stop": True, "sentype": xml.sentype}
+    cell = rtctl_cell(
+        *shared_machine_cell("--rsi-config", str(XML), "--ptp-s", "0.3", "--capture-poses", *poses),
+        max_seconds=240.0,
+    )
+    daemon = rtctl_daemon(cell, config=shared_machine_config({"rsi": rsi}))
+    daemon.wait_connected()
+    pairs = tmp_path / "pairs.csv"
+    captured = rtctl(
+        "calibrate", "local", "capture", "--plan", str(tmp_path / "plan.json"), "--out", str(pairs),
+        "--socket", str(daemon.socket), timeout_s=180.0,
+    )  # fmt: skip
+    assert captured.returncode == 0, captured.stderr
+    assert f"row {POSES} of {POSES}" in captured.stdout
+    st = cell.request("stats")
+    assert st["movecorr_stops"] == POSES and st["rsi_timeouts"] == 0
+    daemon.stop()
+    cell.stop()
+
+    # The fit, through the frames the tracker-guided cut uses (the twin's tracker stands at the
+    # base here: the default test config's frames are right), and the compensated path.
+    config = tmp_path / "rtctl.toml"
+    config.write_text('[frames]\ncalibrated_by = "the test cell: the tracker at the base frame"\n')
+    fitted = rtctl(
+        "calibrate", "local", "fit", "--pairs", str(pairs), "--plan", str(tmp_path / "plan.json"),
+        "--config", str(config), "--out", str(tmp_path / "local.json"),
+    )  # fmt: skip
+    assert fitted.returncode == 0, fitted.stderr
+    held_out = float(re.search(r"held out \(leave-one-out\) ([\d.]+) mm RMS", fitted.stdout).group(1))  # type: ignore[union-attr]
+    compensated = str(tmp_path / "compensated.path")
+    applied = rtctl(
+        "calibrate", "local", "apply", EXAMPLE, "--local", str(tmp_path / "local.json"), "--out", compensated
+    )
+    assert applied.returncode == 0, applied.stderr
+
+    # Open loop, as planned and as compensated: the twin's true tool against the nominal line.
+    plain = open_loop_cut(rtctl_cell, rtctl_daemon, EXAMPLE)
+    local = open_loop_cut(rtctl_cell, rtctl_daemon, compensated)
+    print(
+        f"open loop along the thesis cut: {rms(plain):.4f} mm RMS uncompensated, {rms(local):.4f} mm with "
+        f"the local model of {POSES} poses (held out {held_out:.4f} mm)"
+    )
+    assert len(local) > 1000 and len(plain) > 1000
+    assert rms(plain) > 0.5  # the twin's robot is off by about a millimetre at the cut
+    assert rms(local) <= 0.05  # the issue's goal, tracker-free (tracker-guided: about 0.03)
+    assert held_out < 0.05
