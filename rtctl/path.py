@@ -43,6 +43,10 @@ MAX_FEED_MM_MIN = 30000.0  # 0.5 m/s: far above any milling feed; a larger numbe
 # the path's own arithmetic (segment lengths) rather than be refused.
 MAX_ABS_MM = 100_000.0
 MAX_ABS_DEG = 360.0
+# The provenance key of a path whose offsets hold the robot's own predicted error (rtctl calibrate
+# local apply): it is for an open-loop cut; with the tracker in the loop the error would be taken
+# out twice (rtctl/runtime/control.py refuses it then).
+ROBOT_LOCAL = "robot_local"
 
 
 @dataclass
@@ -71,6 +75,12 @@ class ToolPath:
         if self.point_offsets_mm_deg is not None:
             out = out + self.point_offsets_mm_deg
         return out
+
+    @property
+    def robot_offsets(self) -> dict[str, object] | None:
+        """What ``rtctl calibrate local apply`` wrote of the robot's planned offsets, or None."""
+        v = self.provenance.get(ROBOT_LOCAL)
+        return v if isinstance(v, dict) else None
 
     @property
     def length_mm(self) -> float:

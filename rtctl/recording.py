@@ -80,11 +80,15 @@ class CycleRow(NamedTuple):
     tracker_seq: int
     est_rejected: int
     reply: str
+    # What steers the cut: "closed" (the tracker, feedback on), "open" (feedback off: the robot's
+    # own accuracy), "open-planned" (feedback off, the path carrying the robot's predicted error
+    # as offsets: rtctl calibrate local apply).
+    loop: str
 
 
 RECORD_FIELDS: tuple[str, ...] = CycleRow._fields
-TEXT_FIELDS = ("state", "phase", "reply")
-# What every reader needs; the rest are read by name where they exist ("reply" came later).
+TEXT_FIELDS = ("state", "phase", "reply", "loop")
+# What every reader needs; the rest are read by name where they exist ("reply", "loop" came later).
 REQUIRED_FIELDS = ("ipoc", "t_rx_ns", "t_tx_ns", "state", "phase")
 HEADER = FORMAT_LINE + "\n" + ",".join(RECORD_FIELDS) + "\n"
 

@@ -136,6 +136,7 @@ class CycleInputs(NamedTuple):
     robot_delay: int
     est_rejected: int
     reply: str
+    loop: str  # the row's "loop" (Controller.loop)
 
 
 class Step(NamedTuple):
@@ -248,6 +249,7 @@ def step(p: CycleParams, s: CycleState, i: CycleInputs) -> Step:
             sample.seq if sample else -1,
             i.est_rejected,
             i.reply,
+            i.loop,
         )
     )
     state = CycleState(safety, cause, retracted, track, alarms, err_norm)

@@ -66,4 +66,5 @@ def gather(
         rsi.last_delay,
         est.rejected if est is not None else -1,
         reply,
+        ctl.loop,
     )

@@ -71,6 +71,7 @@ def tracker_status(ctl: Controller, unused: str | None, now: float) -> dict[str,
     out: dict[str, Any] = {"used": unused is None}
     if unused is not None:
         out["not_used"] = unused
+        out["open_loop"] = open_loop(ctl)
     if tr is None:
         return None if unused is None else out | {"connected": False}
     sample = tr.latest()
@@ -81,6 +82,17 @@ def tracker_status(ctl: Controller, unused: str | None, now: float) -> dict[str,
         "samples": tr.counters.samples,
         "malformed": tr.counters.malformed,
     }
+
+
+def open_loop(ctl: Controller) -> str:
+    """What a cut without the tracker rests on: the robot's own accuracy, or the planned offsets."""
+    planned = ctl.path.robot_offsets if ctl.path is not None else None
+    if planned is None:
+        return "uncompensated: the robot's own absolute accuracy is in the cut"
+    return (
+        f"compensated: the robot's predicted error planned into the path ({planned.get('model')}, "
+        f"held out {planned.get('held_out_rms_mm')} mm RMS, offsets up to {planned.get('offset_max_mm')} mm)"
+    )
 
 
 def spindle_status(spindle: Spindle | None) -> dict[str, Any] | None:

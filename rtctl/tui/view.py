@@ -197,6 +197,8 @@ def tracker_table(v: object) -> Table:
         g.add_row("why", Text(head, style="yellow"))
         if why and why != "recorded only":
             g.add_row("", Text(why, style="yellow"))
+        if v.get("open_loop"):
+            g.add_row("plan", Text(str(v["open_loop"]), style="yellow"))
         if "samples" not in v:
             return g  # no tracker opened at all
     g.add_row("link", flag(v.get("connected"), "connected", "DISCONNECTED"))

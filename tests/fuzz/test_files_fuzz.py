@@ -60,7 +60,7 @@ command_names = ["status", "hold"]
 [frames]
 T_base_tracker = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 """
-REC_ROW = "1000,1,2,running,cut,0," + ",".join(["0.1"] * 24) + ",0,100,7,0,prepared"
+REC_ROW = "1000,1,2,running,cut,0," + ",".join(["0.1"] * 24) + ",0,100,7,0,prepared,closed"
 REC_COLUMNS = HEADER.splitlines()[1].split(",")
 RECORDING_TEXT = HEADER + "\n".join([REC_ROW.replace("1000", str(1000 + 4 * i), 1) for i in range(5)]) + "\n"
 

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from rtctl.recording import load_recording
 from rtctl.rsi_config import parse_ethernet_config
 from rtctl.testing.plugin import shared_machine_cell, shared_machine_config
 from tests.hil.test_sgm import cut_deviation
@@ -57,17 +58,21 @@ def rms(d: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
 
 
-def open_loop_cut(rtctl_cell: Any, rtctl_daemon: Any, path: str) -> np.ndarray:
+def open_loop_cut(rtctl_cell: Any, rtctl_daemon: Any, path: str) -> tuple[np.ndarray, str, set[str]]:
+    """The twin's true tool off the nominal line; what the status said; the recording's loop."""
     cell = rtctl_cell(*shared_machine_cell())
     daemon = rtctl_daemon(
         cell, "--path", path, "--dry-run", "--feed-scale", "5", config=shared_machine_config()
     )
+    said = daemon.wait_state("running", timeout_s=60)["tracker"]["open_loop"]
     daemon.wait_state("done", timeout_s=200)
     cell.request("rsi_off")
     truth = cell.request("truth")
     daemon.stop()
     cell.stop()
-    return cut_deviation(truth)
+    rec = load_recording(daemon.recording())
+    loop = set(rec["loop"][rec["state"] == "running"].tolist())  # before the path loads: "open"
+    return cut_deviation(truth), said, loop
 
 
 def test_a_local_calibration_takes_the_robots_error_out_of_a_cut_without_the_tracker(  # type: ignore[no-untyped-def]
@@ -119,8 +124,13 @@ def test_a_local_calibration_takes_the_robots_error_out_of_a_cut_without_the_tra
     assert applied.returncode == 0, applied.stderr
 
     # Open loop, as planned and as compensated: the twin's true tool against the nominal line.
-    plain = open_loop_cut(rtctl_cell, rtctl_daemon, EXAMPLE)
-    local = open_loop_cut(rtctl_cell, rtctl_daemon, compensated)
+    plain, said_plain, loop_plain = open_loop_cut(rtctl_cell, rtctl_daemon, EXAMPLE)
+    local, said_local, loop_local = open_loop_cut(rtctl_cell, rtctl_daemon, compensated)
+    # The operator is told which: the status (and the TUI from it), and every recorded cycle.
+    assert said_plain.startswith("uncompensated") and loop_plain == {"open"}
+    assert (
+        said_local.startswith("compensated") and "local.json" in said_local and loop_local == {"open-planned"}
+    )
     print(
         f"open loop along the thesis cut: {rms(plain):.4f} mm RMS uncompensated, {rms(local):.4f} mm with "
         f"the local model of {POSES} poses (held out {held_out:.4f} mm)"

@@ -171,7 +171,7 @@ def test_a_cut_cycle_without_a_measurement_is_left_out_of_the_tracking_figure(tm
         zeros6 = ",".join(["0"] * 6)  # sp, m, then (after e) corr
         errors = f"0,{e_y},0,0,0,0"
         head = f"{1000 + 4 * i},{i},{i + 1},{state},cut,0"
-        rows.append(f"{head},{zeros6},{zeros6},{errors},{zeros6},0,100,{i},0,prepared")
+        rows.append(f"{head},{zeros6},{zeros6},{errors},{zeros6},0,100,{i},0,prepared,closed")
     f.write_text(HEADER + "\n".join(rows) + "\n")
     (seg,) = _cut_segments(f)
     assert seg.size == 7

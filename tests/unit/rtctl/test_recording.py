@@ -18,7 +18,7 @@ from rtctl.runtime.recorder import Recorder
 
 def row(i: int) -> CycleRow:
     vals: list[object] = [1000 + 4 * i, 10_000 * i, 0, "running", "cut", 0]
-    vals += [float(i)] * 6 + [math.nan] * 6 + [0.0] * 12 + [0, 100, i, -1, "prepared"]
+    vals += [float(i)] * 6 + [math.nan] * 6 + [0.0] * 12 + [0, 100, i, -1, "prepared", "open"]
     return CycleRow(*vals)  # type: ignore[arg-type]
 
 
@@ -26,7 +26,7 @@ def test_the_header_is_the_columns_users_read_in_their_order() -> None:
     xyzabc = ("x", "y", "z", "a", "b", "c")
     names = ["ipoc", "t_rx_ns", "t_tx_ns", "state", "phase", "robot_delay"]
     names += [f"{kind}_{ax}" for kind in ("sp", "m", "e", "corr") for ax in xyzabc]
-    names += ["tracker_status", "tracker_age_us", "tracker_seq", "est_rejected", "reply"]
+    names += ["tracker_status", "tracker_age_us", "tracker_seq", "est_rejected", "reply", "loop"]
     assert "# rtctl recording v1\n" + ",".join(names) + "\n" == HEADER
     r = row(7)
     assert (r.ipoc, r.state, r.sp_x, r.corr_c, r.reply) == (1028, "running", 7.0, 0.0, "prepared")

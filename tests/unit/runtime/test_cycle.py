@@ -123,6 +123,7 @@ def test_the_row_says_what_the_cycle_did_by_name(cell: Cell) -> None:
     out = cell.step()
     row = cell.rows[-1]
     assert row.state == "running" and row.phase == "cut" and row.reply == "off"  # type: ignore[attr-defined]
+    assert row.loop == "closed"  # type: ignore[attr-defined]  # the cell's tracker steers
     assert row.ipoc == cell.ipoc and row.t_rx_ns == cell.t_ns and row.t_tx_ns == 0  # type: ignore[attr-defined]
     sp = (row.sp_x, row.sp_y, row.sp_z, row.sp_a, row.sp_b, row.sp_c)  # type: ignore[attr-defined]
     assert np.array_equal(sp, cell.ctl.sp)
@@ -155,6 +156,7 @@ def inputs(ctl: Controller, **given: object) -> CycleInputs:
         0,
         -1,
         "off",
+        "closed",
     )
     return base._replace(**given)
 

@@ -187,8 +187,9 @@ def test_a_prepared_reply_is_the_reply_computed_on_arrival_to_the_last_bit() -> 
     assert rig.kinds[0] == "first" and set(rig.kinds[1:]) == {"prepared"}
     # The state the packet's bookkeeping leaves is the reference's too.
     assert np.array_equal(rig.ref.ctl.total, rig.dut.ctl.total)
-    assert rig.dut.rows[-1][-1] == "prepared" and rig.ref.rows[-1][-1] == "off"
-    assert rig.dut.rows[-1][:-1] == rig.ref.rows[-1][:-1]  # the recording says the same
+    assert rig.dut.rows[-1].reply == "prepared" and rig.ref.rows[-1].reply == "off"
+    # the recording says the same
+    assert rig.dut.rows[-1]._replace(reply="") == rig.ref.rows[-1]._replace(reply="")
 
 
 @pytest.mark.parametrize("mode", ["relative", "absolute"])

@@ -12,7 +12,7 @@ from rtctl.summary import summarize
 def record(i: int, state: str = "running", phase: str = "cut") -> CycleRow:
     vals: list[object] = [1000 + 4 * i, 10_000 * i, 0, state, phase, 0]
     vals += [float(i)] * 6 + [float(i)] * 6 + [0.01, 0.0, 0.0, 0.0, 0.0, 0.0] + [0.0] * 6 + [0, 100, i, 0]
-    vals += ["prepared"]
+    vals += ["prepared", "closed"]
     assert len(vals) == len(RECORD_FIELDS)
     return CycleRow(*vals)  # type: ignore[arg-type]
 
