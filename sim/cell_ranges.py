@@ -19,7 +19,7 @@ from rtctl.errors import InputError
 
 RANGES_FILE = Path(__file__).with_name("cells.toml")
 FORMAT = "rtctl-cells/1"
-GROUPS = ("force", "tool", "fixture", "holder", "plate", "scan", "variability")
+GROUPS = ("force", "tool", "fixture", "holder", "plate", "scan", "variability", "robot")
 
 
 @dataclass(frozen=True)

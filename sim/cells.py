@@ -227,6 +227,30 @@ def fixture(truth: CellTruth) -> Fixture:
     )
 
 
+@dataclass(frozen=True)
+class ArmTruth:
+    """The twin's arm as it is: joint stiffness (N·m/rad, A1..A6) and play (deg per joint)."""
+
+    joint_stiffness_nm_per_rad: tuple[float, ...]
+    hysteresis_deg: float
+
+
+def arm(truth: CellTruth | Mapping[str, float]) -> ArmTruth:
+    """The drawn arm: the KR500 model's joint stiffness times the cell's factors."""
+    from rtctl.robot.model import KR500_JOINT_STIFFNESS_NM_PER_RAD as NOMINAL
+
+    def value(key: str) -> float:
+        try:
+            return truth[key]
+        except KeyError:  # a draw saved before the [robot] group existed: its centre
+            return load_ranges(None)[key].centre
+
+    factors = [value(f"robot.stiffness_factor_a{j}") for j in range(1, 7)]
+    return ArmTruth(
+        tuple(k * f for k, f in zip(NOMINAL, factors, strict=True)), value("robot.hysteresis_deg")
+    )
+
+
 def holder(truth: CellTruth) -> Holder | None:
     ct, cr = truth["holder.trans_compliance_mm_n"], truth["holder.rot_compliance_rad_nmm"]
     if ct == 0.0 and cr == 0.0:

@@ -137,6 +137,10 @@ def attach_cut_physics(robot: Any, world: Any, args: argparse.Namespace) -> dict
     scan_errors = ScanErrors.of(truth)
     snapshots: dict[str, np.ndarray] = {}
     model_world = hasattr(world, "external_force_N")
+    if hasattr(world, "set_arm"):
+        from rtctl.sim.cells import arm
+
+        world.set_arm(arm(truth))  # the drawn cell's arm deflects under the cut
     # Simple world (no joint model): a Cartesian robot compliance, mm/N, of the KR500's order at
     # this pose (the model world gives ~0.3 mm under the thesis's 170 N).
     robot_c_mm_n = np.diag([1e-3, 2e-3, 1e-3])

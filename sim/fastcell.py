@@ -116,13 +116,21 @@ class LoopResidual:
 
 
 def robot_compliance_mm_n(
+    joint_stiffness_nm_per_rad: tuple[float, ...] | None = None,
     pose_mm_deg: tuple[float, ...] = (1525.0, -11.7, 810.0, 0.0, 0.0, 180.0),
 ) -> FloatArray:
-    """(3, 3) the KR500 model's translational compliance at the thesis cut's pose (what the
-    real-time cell's model world deflects the tool with, sim/robot_world.py)."""
-    from rtctl.robot.model import THESIS_HOME_Q_DEG, THESIS_TOOL_POSE, RobotModel
+    """(3, 3) the arm's translational compliance at the thesis cut's pose: the KR500 model's
+    kinematics with the drawn arm's joint stiffness (what the real-time cell's model world deflects
+    the tool with, sim/robot_world.py); None: the model's own stiffness."""
+    from rtctl.robot.model import (
+        KR500_JOINT_STIFFNESS_NM_PER_RAD,
+        THESIS_HOME_Q_DEG,
+        THESIS_TOOL_POSE,
+        RobotModel,
+    )
 
-    robot = RobotModel(tool_pose=THESIS_TOOL_POSE)
+    k = joint_stiffness_nm_per_rad or KR500_JOINT_STIFFNESS_NM_PER_RAD
+    robot = RobotModel(tool_pose=THESIS_TOOL_POSE, joint_stiffness_Nm_per_rad=k)
     q = robot.inverse_kinematics(np.array(pose_mm_deg), THESIS_HOME_Q_DEG)
     return np.asarray(robot.cartesian_compliance_mm_per_N(q))
 
@@ -157,7 +165,12 @@ class FastCell:
         self.variability = CutVariability(truth, seed, tracker_noise=tracker_noise)
         self.scan_errors = ScanErrors.of(truth)
         self.loop = LoopResidual() if loop else None
-        self._compliance = robot_compliance_mm_n() if loop else np.zeros((3, 3))
+        if loop:
+            from rtctl.sim.cells import arm  # type: ignore[import-not-found,unused-ignore]
+
+            self._compliance = robot_compliance_mm_n(arm(truth).joint_stiffness_nm_per_rad)
+        else:
+            self._compliance = np.zeros((3, 3))
         self._snapshots: dict[str, FloatArray] = {}
         self.steps = 0  # quasi-static steps taken since the cell was made (tests bound it)
 

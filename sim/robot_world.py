@@ -17,6 +17,8 @@ import numpy as np
 
 from rtctl.geometry import matrix_to_pose, wrap_deg
 from rtctl.robot.model import THESIS_HOME_Q_DEG, THESIS_TOOL_POSE, RobotModel
+from rtctl.sim.cells import ArmTruth, centre_cell
+from rtctl.sim.cells import arm as cell_arm
 from rtctl.sim.robot_error import KinematicErrorModel
 from rtctl.sim.world import DEFAULT_START_POSE, ServoModel, Vec, World
 
@@ -25,6 +27,8 @@ from rtctl.sim.world import DEFAULT_START_POSE, ServoModel, Vec, World
 DEFAULT_ERROR_SEED = 5
 _IK_TOL = 1e-6  # mm and deg: far below the robot's 0.01 mm resolution
 _IK_MAX_STEPS = 4
+HYSTERESIS_TORQUE_NM = 20.0  # well below the cut's joint torques (170 N at ~1.5 m: ~250 N·m)
+DEG = math.pi / 180.0
 
 
 class ModelWorld(World):
@@ -38,8 +42,10 @@ class ModelWorld(World):
         T_base_tracker: Vec | None = None,
         T_tool_probe: Vec | None = None,
         servo: ServoModel | None = None,
+        arm: ArmTruth | None = None,
     ) -> None:
         self.robot = RobotModel(tool_pose=tool_pose)
+        self.set_arm(arm if arm is not None else cell_arm(centre_cell()))
         self.errors = KinematicErrorModel(
             error_seed, max_error_mm=max_error_mm, nominal=RobotModel(tool_pose=tool_pose)
         )
@@ -58,6 +64,14 @@ class ModelWorld(World):
         )
         self._q_pipe: deque[Vec] = deque([q0.copy()] * (self.servo.dead_cycles + 1))
         self._update_outputs()
+
+    def set_arm(self, arm: ArmTruth) -> None:
+        """The arm's physics (a drawn cell's, sim/cells.toml [robot]): its own joint stiffness,
+        not the controller's model's, and the play each joint settles into under a torque."""
+        self.arm = arm
+        self._physical = RobotModel(
+            tool_pose=self.robot.tool_pose, joint_stiffness_Nm_per_rad=arm.joint_stiffness_nm_per_rad
+        )
 
     def reset_robot(self, pose: Vec | None = None) -> None:
         super().reset_robot(pose)
@@ -101,7 +115,13 @@ class ModelWorld(World):
         q_loaded = self.q_act
         if np.any(self.external_force_N):
             wrench = np.concatenate([self.external_force_N, np.zeros(3)])
-            q_loaded = self.q_act + self.robot.joint_deflection_deg(self.q_act, wrench)
+            dq_deg = self._physical.joint_deflection_deg(self.q_act, wrench)
+            q_loaded = self.q_act + dq_deg
+            if self.arm.hysteresis_deg:
+                # Each joint settles on the side of its play that its torque pushes it to
+                # (smoothly: a torque of HYSTERESIS_TORQUE_NM takes most of it up).
+                tau_nm = dq_deg * DEG * np.asarray(self.arm.joint_stiffness_nm_per_rad)
+                q_loaded = q_loaded + self.arm.hysteresis_deg * np.tanh(tau_nm / HYSTERESIS_TORQUE_NM)
         true = matrix_to_pose(self.errors.true_matrix(q_loaded, "tool"))
         for i in (3, 4, 5):  # keep the angles on the same branch as the nominal ones
             true[i] = self.actual[i] + wrap_deg(float(true[i] - self.actual[i]))

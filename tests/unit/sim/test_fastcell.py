@@ -95,13 +95,14 @@ def test_the_loop_takes_out_the_robots_deflection() -> None:
         rb = [b.step(d, 1) for _ in range(7)][-1]
         assert np.allclose(ra, rb, atol=1e-12)
     # With the loop the error is that of the plain commanded path at the programmed feed, within
-    # a few µm (the force changes slowly); a quick run's transients are larger.
+    # a few µm (the force changes slowly; the drawn arm, 0.85x the model's stiffness at the
+    # centre, deflects ~0.35 mm); a quick run's transients are larger.
     e = {}
     for loop_on in (False, True):
         fc = cell(truth(), loop=loop_on)
         face = planed_and_cut(fc)
         e[loop_on] = float(face[:, fc.part.rows_z_mm >= 812.0].mean())
-    assert abs(e[True] - e[False]) < 0.003
+    assert abs(e[True] - e[False]) < 0.005
 
 
 def test_two_cuts_differ_by_the_drawn_variability() -> None:
