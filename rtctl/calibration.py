@@ -370,6 +370,17 @@ def write_frames_section(path: str, values: Mapping[str, ArrayLike | str], *, co
     (even a multi-line array) is replaced, a missing key is added at the end of ``[frames]``, a
     missing section is appended to the file.  The result is parsed back to make sure it is TOML.
     """
+    suffix = f"  # {comment}" if comment else ""
+    new = {
+        k: f"{k} = {json.dumps(v) if isinstance(v, str) else format_pose(v)}{suffix}"
+        for k, v in values.items()
+    }
+    write_section(path, "frames", new)
+
+
+def write_section(path: str, section: str, new: Mapping[str, str]) -> None:
+    """Set keys in the ``[section]`` of a TOML file, in place (see :func:`write_frames_section`);
+    ``new`` maps each key to its whole line."""
     import tomllib
 
     try:
@@ -379,14 +390,9 @@ def write_frames_section(path: str, values: Mapping[str, ArrayLike | str], *, co
         lines = []
     except OSError as exc:
         raise CalibrationError(f"cannot read config: {exc.strerror}", source=path) from exc
-    suffix = f"  # {comment}" if comment else ""
-    new = {
-        k: f"{k} = {json.dumps(v) if isinstance(v, str) else format_pose(v)}{suffix}"
-        for k, v in values.items()
-    }
-    start = next((i for i, ln in enumerate(lines) if _section(ln) == "frames"), None)
+    start = next((i for i, ln in enumerate(lines) if _section(ln) == section), None)
     if start is None:
-        lines += ([""] if lines and lines[-1].strip() else []) + ["[frames]", *new.values()]
+        lines += ([""] if lines and lines[-1].strip() else []) + [f"[{section}]", *new.values()]
     else:
         end = next((i for i in range(start + 1, len(lines)) if _section(lines[i]) is not None), len(lines))
         body, out, done, i = lines[start + 1 : end], [], set(), 0

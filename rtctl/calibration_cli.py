@@ -20,6 +20,7 @@ import numpy as np
 
 from rtctl import calibration_capture as capture
 from rtctl import localcal_cli as local
+from rtctl import stiffness_cli as stiffness
 from rtctl.calibration import (
     PairsData,
     fit_base_tracker_and_tool_probe,
@@ -36,9 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "action",
         nargs="?",
-        choices=("capture", "local"),
+        choices=("capture", "local", "stiffness"),
         help="capture: take one pair from the running daemon (rtctl/calibration_capture.py); "
-        "local: a local calibration, to cut without the tracker (rtctl/localcal_cli.py)",
+        "local: a local calibration, to cut without the tracker (rtctl/localcal_cli.py); "
+        "stiffness: the arm's joint stiffness from measured loads (rtctl/stiffness_cli.py)",
     )
     parser.add_argument("--pairs", metavar="FILE", help="CSV of robot/tracker pairs")
     parser.add_argument("--config", metavar="FILE", help="TOML config to update ([frames])")
@@ -54,6 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dry-run", action="store_true", help="fit and report, do not write the config")
     capture.add_arguments(parser)
     local.add_arguments(parser)
+    stiffness.add_arguments(parser)
 
 
 def _fit(data: PairsData, min_spread_mm: float) -> tuple[dict[str, np.ndarray], list[str], float]:
@@ -84,6 +87,8 @@ def run(args: argparse.Namespace) -> int:
         return capture.run(args)
     if args.action == "local":
         return local.run(args)
+    if args.action == "stiffness":
+        return stiffness.run(args)
     for name in ("pairs", "config"):
         if getattr(args, name) is None:
             raise CalibrationError(

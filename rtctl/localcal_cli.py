@@ -20,6 +20,7 @@ import asyncio
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +66,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--local", type=Path, metavar="FILE", help="apply: the local model (fit --out)")
     parser.add_argument(
         "--allow-extrapolation", action="store_true", help="apply: warn, not refuse, outside the volume"
+    )
+    parser.add_argument(
+        "--force-n",
+        type=float,
+        nargs=3,
+        metavar=("FX", "FY", "FZ"),
+        help="apply: the cut's force on the tool (N, base frame); the arm's deflection under it, with "
+        "the config's [robot] stiffness (rtctl calibrate stiffness), is taken out too",
     )
     parser.add_argument(
         "--pose-timeout-s",
@@ -261,8 +270,11 @@ def _apply(args: argparse.Namespace) -> int:
     path = _base_path(args.file)
     model: LocalModel = load_local(args.local)
     commanded = path.commanded_mm_deg
+    deflection = None if args.force_n is None else _deflection(args)
     try:
-        _moved, offsets = model.compensate(commanded, allow_extrapolation=args.allow_extrapolation)
+        _moved, offsets = model.compensate(
+            commanded, allow_extrapolation=args.allow_extrapolation, deflection_mm=deflection
+        )
     except CalibrationError as exc:
         raise CalibrationError(str(exc), source=args.file) from None
     outside = model.box.outside_mm(commanded[:, :3])
@@ -277,6 +289,7 @@ def _apply(args: argparse.Namespace) -> int:
     provenance = dict(path.provenance)
     provenance["robot_local"] = {
         "model": str(args.local),
+        "force_n": None if args.force_n is None else [float(v) for v in args.force_n],
         "held_out_rms_mm": round(model.rms_loo_mm, 4),
         "offset_max_mm": round(float(size.max()), 4),
         "mode": "open loop, compensated: run with feedback off (rtctl run --dry-run)",
@@ -295,3 +308,34 @@ def _apply(args: argparse.Namespace) -> int:
         f"({size.mean():.4f} mm mean, {size.max():.4f} mm max)"
     )
     return 0
+
+
+def _deflection(args: argparse.Namespace) -> Callable[[np.ndarray], np.ndarray]:
+    """The arm's deflection under ``--force-n`` at poses (N, 6), with the config's robot model."""
+    from rtctl.runtime.config import load_config
+    from rtctl.runtime.robotsetup import robot_model
+
+    if args.config is None:
+        raise CalibrationError("--force-n needs --config: the arm's stiffness is the config's [robot]")
+    cfg = load_config(args.config)
+    robot = robot_model(cfg.robot)
+    if robot is None or robot.joint_stiffness_Nm_per_rad is None:
+        raise CalibrationError("--force-n needs a robot model with joint stiffness", field="robot.model")
+    if not cfg.robot.joint_stiffness_nm_per_rad:
+        print(
+            "rtctl: warning: [robot] joint_stiffness_nm_per_rad is the model's default, not identified "
+            "(rtctl calibrate stiffness): the deflection taken out is the model's",
+            file=sys.stderr,
+        )
+    force = np.asarray(args.force_n, float)
+    if not np.all(np.isfinite(force)):
+        raise CalibrationError("the force must be finite", field="force_n", value=args.force_n)
+
+    def deflection_mm(poses: np.ndarray) -> np.ndarray:
+        out, q = np.empty((len(poses), 3)), np.asarray(THESIS_HOME_Q_DEG, float)
+        for i, pose in enumerate(poses):
+            q = robot.inverse_kinematics(pose, q)
+            out[i] = robot.cartesian_compliance_mm_per_N(q) @ force
+        return out
+
+    return deflection_mm

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -164,10 +165,16 @@ class LocalModel:
         """(N, 3) the predicted tool-position error at robot-reported positions p (N, 3)."""
         return np.asarray(_basis(self.box.normalised(p_mm)) @ self.coef, float)
 
-    def compensate(self, points_mm_deg: ArrayLike, allow_extrapolation: bool = False) -> tuple[Vec, Vec]:
+    def compensate(
+        self,
+        points_mm_deg: ArrayLike,
+        allow_extrapolation: bool = False,
+        deflection_mm: Callable[[Vec], Vec] | None = None,
+    ) -> tuple[Vec, Vec]:
         """The points moved so the robot lands on them, and the offsets (N, 6: dx dy dz, zero
         angles).  A point outside the box is refused naming it, unless ``allow_extrapolation``
-        (then the caller warns: the second value's rows there are extrapolated)."""
+        (then the caller warns: the second value's rows there are extrapolated).
+        ``deflection_mm``: the arm's deflection (N, 3) under the cut at poses (N, 6), taken out too."""
         pts = np.asarray(points_mm_deg, float)
         out = self.box.outside_mm(pts[:, :3])
         far = np.flatnonzero(out > INSIDE_TOLERANCE_MM)
@@ -183,7 +190,8 @@ class LocalModel:
         # the millimetre q moves, so three steps are exact to far below the robot's resolution).
         q = pts[:, :3].copy()
         for _ in range(3):
-            q = pts[:, :3] - self.error_mm(q)
+            d = 0.0 if deflection_mm is None else deflection_mm(np.concatenate([q, pts[:, 3:]], axis=1))
+            q = pts[:, :3] - self.error_mm(q) - d
         offsets = np.zeros_like(pts)
         offsets[:, :3] = q - pts[:, :3]
         return pts + offsets, offsets
