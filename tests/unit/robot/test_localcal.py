@@ -9,6 +9,7 @@ samples, as on a cell.  tests/hil/test_local_calibration.py runs the same throug
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -187,6 +188,13 @@ def test_plan_fit_apply_from_the_command_line(tmp_path: Path) -> None:
     assert comp.point_offsets_mm_deg is not None
     after = landing_error_mm(world, comp.commanded_mm_deg, comp.points_mm_deg)
     assert float(np.sqrt(np.mean(after**2))) < 0.02
+    # For a robot program without the daemon, the offsets go into the KRL positions.
+    exported = rtctl("path", "export", "comp.path", "--krl", "comp.src", cwd=tmp_path)
+    assert exported.returncode == 0, exported.stderr
+    found = re.findall(
+        r"DECL POS XP\d+=\{X ([-\d.]+),Y ([-\d.]+),Z ([-\d.]+)", (tmp_path / "comp.dat").read_text()
+    )
+    assert np.allclose(np.array(found, float), comp.commanded_mm_deg[:, :3], atol=1e-5)
 
 
 def test_the_fit_refuses_uncalibrated_frames_and_a_model_file_is_checked(tmp_path: Path) -> None:
