@@ -16,6 +16,7 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,7 @@ import pytest
 
 from rtctl.recording import load_recording
 from rtctl.rsi_config import parse_ethernet_config
+from rtctl.summary import summarize
 from rtctl.testing.plugin import shared_machine_cell, shared_machine_config
 from tests.hil.test_sgm import cut_deviation
 
@@ -58,8 +60,16 @@ def rms(d: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
 
 
-def open_loop_cut(rtctl_cell: Any, rtctl_daemon: Any, path: str) -> tuple[np.ndarray, str, set[str]]:
-    """The twin's true tool off the nominal line; what the status said; the recording's loop."""
+@dataclass
+class OpenLoop:
+    deviation_mm: np.ndarray  # the twin's true tool (y, z) off the nominal line, in the pass
+    said: str  # the status's tracker.open_loop
+    loop: set[str]  # the recording's loop column over the cut
+    tracked_rms_mm: float  # the error the recording saw through the (unused) tracker
+    injected_yz_mm: np.ndarray  # the twin's kinematic error at the end pose
+
+
+def open_loop_cut(rtctl_cell: Any, rtctl_daemon: Any, path: str) -> OpenLoop:
     cell = rtctl_cell(*shared_machine_cell())
     daemon = rtctl_daemon(
         cell, "--path", path, "--dry-run", "--feed-scale", "5", config=shared_machine_config()
@@ -68,11 +78,13 @@ def open_loop_cut(rtctl_cell: Any, rtctl_daemon: Any, path: str) -> tuple[np.nda
     daemon.wait_state("done", timeout_s=200)
     cell.request("rsi_off")
     truth = cell.request("truth")
+    injected = np.array(cell.request("pose")["kinematic_error"][1:3])
     daemon.stop()
     cell.stop()
     rec = load_recording(daemon.recording())
     loop = set(rec["loop"][rec["state"] == "running"].tolist())  # before the path loads: "open"
-    return cut_deviation(truth), said, loop
+    tracked = summarize(rec)["error_cut_mm"]["rms"]
+    return OpenLoop(cut_deviation(truth), said, loop, tracked, injected)
 
 
 def test_a_local_calibration_takes_the_robots_error_out_of_a_cut_without_the_tracker(  # type: ignore[no-untyped-def]
@@ -124,18 +136,23 @@ def test_a_local_calibration_takes_the_robots_error_out_of_a_cut_without_the_tra
     assert applied.returncode == 0, applied.stderr
 
     # Open loop, as planned and as compensated: the twin's true tool against the nominal line.
-    plain, said_plain, loop_plain = open_loop_cut(rtctl_cell, rtctl_daemon, EXAMPLE)
-    local, said_local, loop_local = open_loop_cut(rtctl_cell, rtctl_daemon, compensated)
+    plain = open_loop_cut(rtctl_cell, rtctl_daemon, EXAMPLE)
+    local = open_loop_cut(rtctl_cell, rtctl_daemon, compensated)
+    # Without feedback and without the model the tool carries the robot's own error: the twin's
+    # injected error, which the recording sees through the tracker it does not use.
+    assert np.allclose(plain.deviation_mm.mean(axis=0), plain.injected_yz_mm, atol=0.02)
+    assert plain.tracked_rms_mm > 0.7
     # The operator is told which: the status (and the TUI from it), and every recorded cycle.
-    assert said_plain.startswith("uncompensated") and loop_plain == {"open"}
+    assert plain.said.startswith("uncompensated") and plain.loop == {"open"}
     assert (
-        said_local.startswith("compensated") and "local.json" in said_local and loop_local == {"open-planned"}
+        local.said.startswith("compensated") and "local.json" in local.said and local.loop == {"open-planned"}
     )
+    a, b = rms(plain.deviation_mm), rms(local.deviation_mm)
     print(
-        f"open loop along the thesis cut: {rms(plain):.4f} mm RMS uncompensated, {rms(local):.4f} mm with "
-        f"the local model of {POSES} poses (held out {held_out:.4f} mm)"
+        f"open loop along the thesis cut: {a:.4f} mm RMS uncompensated, {b:.4f} mm with the local "
+        f"model of {POSES} poses (held out {held_out:.4f} mm)"
     )
-    assert len(local) > 1000 and len(plain) > 1000
-    assert rms(plain) > 0.5  # the twin's robot is off by about a millimetre at the cut
-    assert rms(local) <= 0.05  # the issue's goal, tracker-free (tracker-guided: about 0.03)
+    assert len(local.deviation_mm) > 1000 and len(plain.deviation_mm) > 1000
+    assert a > 0.5  # the twin's robot is off by about a millimetre at the cut
+    assert b <= 0.05  # the issue's goal, tracker-free (tracker-guided: about 0.03)
     assert held_out < 0.05

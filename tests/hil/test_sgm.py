@@ -63,15 +63,6 @@ def test_example_path_at_programmed_feed_follows_within_0p1mm_despite_robot_erro
     print(f"late replies as the robot counted them: {robot['late_replies']} of {robot['cycles']}")
 
 
-def test_without_feedback_the_tool_carries_the_injected_robot_error(rtctl_cell, rtctl_daemon) -> None:  # type: ignore[no-untyped-def]
-    _st, robot, truth, extra = run_path(rtctl_cell, rtctl_daemon, "--dry-run", "--feed-scale", "5")
-    dev = cut_deviation(truth)
-    injected_yz = np.array(extra["kinematic_error"][1:3])
-    assert np.allclose(dev.mean(axis=0), injected_yz, atol=0.02)
-    assert extra["recording"]["error_cut_mm"]["rms"] > 0.7
-    assert robot["rsi_timeouts"] == 0
-
-
 def test_losing_the_tracker_mid_path_holds_the_robot_still(rtctl_cell, rtctl_daemon) -> None:  # type: ignore[no-untyped-def]
     cell = rtctl_cell(*shared_machine_cell())
     # The tracker is lost for 2 s, far past any staleness limit: the machine's (shared_machine_config,
