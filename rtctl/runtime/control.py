@@ -47,7 +47,7 @@ from rtctl.runtime.cycle import (
     cycle_params,
     step,
 )
-from rtctl.runtime.inputs import gather
+from rtctl.runtime.inputs import gather, loop_mode
 from rtctl.runtime.interlocks import InterlockConfig
 from rtctl.runtime.robotsetup import robot_model
 from rtctl.runtime.rsi_session import RsiSession
@@ -118,7 +118,6 @@ class Controller:
         self._params: CycleParams = cycle_params(config, self.robot_model, None)
         self._state = CycleState()
         self.path: ToolPath | None = None
-        self.loop = loop_mode(config.control.feedback, None)  # the recording's "loop"
         self.stats = CycleStats()
         self.preconditions: list[Check] = list(interlocks.preconditions)
         # Checked at arm already, and again at start: the cell's frames (frames_check.py).  An arm
@@ -215,17 +214,8 @@ class Controller:
     def load_path(self, path: ToolPath) -> None:
         commands.loaded(self._state)  # refused while running or held
         require_base(path)  # the daemon takes a part-frame path through [frames] part first
-        feedback = self.cfg.control.feedback
-        if feedback and path.robot_offsets is not None:
-            raise PathFileError(
-                "the path carries the robot's own predicted error as offsets (rtctl calibrate local "
-                "apply), for a cut without the tracker; with tracker feedback the loop would take "
-                "that error out a second time. Run it with feedback off (rtctl run --dry-run), or "
-                "load the path before apply",
-                source=path.source,
-            )
+        require_loop(path, self.cfg.control.feedback)
         self.path = path
-        self.loop = loop_mode(feedback, path)
         self._change(commands.loaded)
 
     def command(self, name: str) -> None:
@@ -352,7 +342,8 @@ class Controller:
         s, nan6 = self._state, (float("nan"),) * 6
         sp = tuple(float(v) for v in s.track.motion.sp)
         head = (pkt.ipoc, t_rx_ns, t_tx_ns, s.safety.value, self.phase.value, self.rsi.last_delay)
-        self._record(CycleRow._make((*head, *sp, *nan6, *nan6, *hold, -1, -1, -1, -1, "watch", self.loop)))
+        loop = loop_mode(self.cfg.control.feedback, self.path)
+        self._record(CycleRow._make((*head, *sp, *nan6, *nan6, *hold, -1, -1, -1, -1, "watch", loop)))
 
     def discard(self, p: Prepared) -> None:
         """The prepared reply is not used: nothing of it stays."""
@@ -407,8 +398,13 @@ class Controller:
         self.stats.lost_steps_redone += len(lost)
 
 
-def loop_mode(feedback: bool, path: ToolPath | None) -> str:
-    """The recording's ``loop`` column (rtctl/recording.py): what steers the cut."""
-    if feedback:
-        return "closed"
-    return "open-planned" if path is not None and path.robot_offsets is not None else "open"
+def require_loop(path: ToolPath, feedback: bool) -> None:
+    """PathFileError if ``path`` carries the robot's predicted error and the tracker steers."""
+    if feedback and path.robot_offsets is not None:
+        raise PathFileError(
+            "the path carries the robot's own predicted error as offsets (rtctl calibrate local "
+            "apply), for a cut without the tracker; with tracker feedback the loop would take "
+            "that error out a second time. Run it with feedback off (rtctl run --dry-run), or "
+            "load the path before apply",
+            source=path.source,
+        )

@@ -136,7 +136,7 @@ class CycleInputs(NamedTuple):
     robot_delay: int
     est_rejected: int
     reply: str
-    loop: str  # the row's "loop" (Controller.loop)
+    loop: str  # the row's "loop" (control.loop_mode)
 
 
 class Step(NamedTuple):

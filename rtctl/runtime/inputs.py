@@ -14,6 +14,7 @@ from rtctl.runtime.cycle import ZERO6, CycleInputs, HoldCause
 from rtctl.runtime.safety import State
 
 if TYPE_CHECKING:
+    from rtctl.path import ToolPath
     from rtctl.runtime.control import Controller
 
 
@@ -66,5 +67,12 @@ def gather(
         rsi.last_delay,
         est.rejected if est is not None else -1,
         reply,
-        ctl.loop,
+        loop_mode(c.feedback, ctl.path),
     )
+
+
+def loop_mode(feedback: bool, path: ToolPath | None) -> str:
+    """The recording's ``loop`` column (rtctl/recording.py): what steers the cut."""
+    if feedback:
+        return "closed"
+    return "open-planned" if path is not None and path.robot_offsets is not None else "open"

@@ -14,6 +14,7 @@ from rtctl.examples import thesis_cut_path
 from rtctl.path import ROBOT_LOCAL, ToolPath
 from rtctl.runtime.config import Config
 from rtctl.runtime.control import Controller
+from rtctl.runtime.inputs import loop_mode
 from rtctl.runtime.status import open_loop
 from rtctl.tui.view import tracker_table
 
@@ -31,20 +32,25 @@ def controller(feedback: bool) -> Controller:
     return Controller(replace(cfg, control=replace(cfg.control, feedback=feedback)), None)
 
 
+def loop(ctl: Controller) -> str:
+    """The recording's loop column for the controller's next row."""
+    return loop_mode(ctl.cfg.control.feedback, ctl.path)
+
+
 def test_with_tracker_feedback_the_planned_robot_error_is_refused_naming_why() -> None:
     ctl = controller(feedback=True)
     with pytest.raises(PathFileError, match="take that error out a second time"):
         ctl.load_path(planned_path())
-    assert ctl.path is None and ctl.loop == "closed"
+    assert ctl.path is None and loop(ctl) == "closed"
     ctl.load_path(thesis_cut_path())  # a plain path runs closed loop as before
-    assert ctl.loop == "closed"
+    assert loop(ctl) == "closed"
 
 
 def test_without_feedback_the_status_the_tui_and_the_rows_say_what_the_cut_rests_on() -> None:
     ctl = controller(feedback=False)
-    assert ctl.loop == "open" and "uncompensated" in open_loop(ctl)
+    assert loop(ctl) == "open" and "uncompensated" in open_loop(ctl)
     ctl.load_path(planned_path())
-    assert ctl.loop == "open-planned"
+    assert loop(ctl) == "open-planned"
     said = open_loop(ctl)
     assert said.startswith("compensated") and "local.json" in said and "0.0297 mm" in said
     status = {"used": False, "not_used": "feedback off; recorded only", "open_loop": said, "connected": False}
@@ -54,4 +60,4 @@ def test_without_feedback_the_status_the_tui_and_the_rows_say_what_the_cut_rests
     console.print(tracker_table(status))
     assert "compensated: the robot's predicted error planned into the path" in console.export_text()
     ctl.load_path(thesis_cut_path())
-    assert ctl.loop == "open"
+    assert loop(ctl) == "open"
