@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from rtctl.csvtable import read_table
 from rtctl.errors import CalibrationError
 from rtctl.geometry import invert
 
@@ -254,69 +255,20 @@ def read_pairs_csv(path: str) -> PairsData:
     * optional, all six or none: ``robot_a1_deg`` … ``robot_a6_deg`` (the robot's joint angles);
     * optional ``id`` (any text, for the operator).
     """
-    try:
-        with open(path, encoding="utf-8") as fh:
-            text = fh.read()
-    except OSError as exc:
-        raise CalibrationError(f"cannot read pairs file: {exc.strerror}", source=path) from exc
-    except UnicodeDecodeError as exc:  # e.g. a spreadsheet's UTF-16 export
-        raise CalibrationError(f"pairs file is not UTF-8 text: {exc}", source=path) from exc
-    header: list[str] | None = None
-    rows: list[list[float]] = []
-    lines: list[int] = []
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        s = raw.strip()
-        if not s or s.startswith("#"):
-            continue
-        cells = [c.strip() for c in s.split(",")]
-        if header is None:
-            header = cells
-            known = {*POINT_COLUMNS, *POSE_COLUMNS, *JOINT_COLUMNS, "id"}
-            for name in header:
-                if name not in known:
-                    raise CalibrationError("unknown column", source=path, line=lineno, field=name)
-                if header.count(name) > 1:
-                    raise CalibrationError("column appears twice", source=path, line=lineno, field=name)
-            for name in POINT_COLUMNS:
-                if name not in header:
-                    raise CalibrationError("required column missing", source=path, line=lineno, field=name)
-            n_pose = sum(name in header for name in POSE_COLUMNS)
-            if n_pose not in (0, len(POSE_COLUMNS)):
-                missing = next(c for c in POSE_COLUMNS if c not in header)
-                raise CalibrationError(
-                    "pose mode needs all orientation columns", source=path, line=lineno, field=missing
-                )
-            n_joint = sum(name in header for name in JOINT_COLUMNS)
-            if n_joint not in (0, len(JOINT_COLUMNS)):
-                missing = next(c for c in JOINT_COLUMNS if c not in header)
-                raise CalibrationError(
-                    "joint angles need all six columns", source=path, line=lineno, field=missing
-                )
-            wanted = [c for c in (*POINT_COLUMNS, *POSE_COLUMNS, *JOINT_COLUMNS) if c in header]
-            idx = [header.index(c) for c in wanted]
-            continue
-        if len(cells) != len(header):
-            raise CalibrationError(
-                f"expected {len(header)} fields, got {len(cells)}", source=path, line=lineno, value=s
-            )
-        vals: list[float] = []
-        for name, k in zip(wanted, idx, strict=True):
-            try:
-                v = float(cells[k])
-            except ValueError:
-                raise CalibrationError(
-                    "not a number", source=path, line=lineno, field=name, value=cells[k]
-                ) from None
-            if not math.isfinite(v):
-                raise CalibrationError(
-                    "not a finite number", source=path, line=lineno, field=name, value=cells[k]
-                )
-            vals.append(v)
-        rows.append(vals)
-        lines.append(lineno)
-    if header is None:
-        raise CalibrationError("file is empty (no header line)", source=path)
-    data = np.array(rows, dtype=float).reshape(len(rows), len(wanted))
+    table = read_table(path, "pairs file", {*POINT_COLUMNS, *POSE_COLUMNS, *JOINT_COLUMNS, "id"})
+    header, at = table.header, table.header_line
+    table.require(POINT_COLUMNS)
+    n_pose = sum(name in header for name in POSE_COLUMNS)
+    if n_pose not in (0, len(POSE_COLUMNS)):
+        missing = next(c for c in POSE_COLUMNS if c not in header)
+        raise CalibrationError("pose mode needs all orientation columns", source=path, line=at, field=missing)
+    n_joint = sum(name in header for name in JOINT_COLUMNS)
+    if n_joint not in (0, len(JOINT_COLUMNS)):
+        missing = next(c for c in JOINT_COLUMNS if c not in header)
+        raise CalibrationError("joint angles need all six columns", source=path, line=at, field=missing)
+    wanted = [c for c in (*POINT_COLUMNS, *POSE_COLUMNS, *JOINT_COLUMNS) if c in header]
+    data = table.numbers(wanted)
+    lines = table.lines
     pose = POSE_COLUMNS[0] in wanted
     joints = JOINT_COLUMNS[0] in wanted
     if pose:

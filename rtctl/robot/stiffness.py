@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rtctl.csvtable import read_table
 from rtctl.errors import CalibrationError
 from rtctl.robot.model import RobotModel
 
@@ -48,53 +49,9 @@ class Loads:
 def read_loads_csv(path: str) -> Loads:
     """A header line naming the columns (``id`` optional, then COLUMNS in any order), one load per
     row; ``#`` lines and blanks skipped.  Every error names the file, line and field."""
-    try:
-        with open(path, encoding="utf-8") as fh:
-            text = fh.read()
-    except OSError as exc:
-        raise CalibrationError(f"cannot read the loads file: {exc.strerror}", source=path) from exc
-    except UnicodeDecodeError as exc:
-        raise CalibrationError(f"the loads file is not UTF-8 text: {exc}", source=path) from exc
-    header: list[str] | None = None
-    rows: list[list[float]] = []
-    lines: list[int] = []
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        s = raw.strip()
-        if not s or s.startswith("#"):
-            continue
-        cells = [c.strip() for c in s.split(",")]
-        if header is None:
-            header = cells
-            for name in header:
-                if name not in (*COLUMNS, "id"):
-                    raise CalibrationError("unknown column", source=path, line=lineno, field=name)
-            for name in COLUMNS:
-                if name not in header:
-                    raise CalibrationError("required column missing", source=path, line=lineno, field=name)
-            continue
-        if len(cells) != len(header):
-            raise CalibrationError(
-                f"expected {len(header)} fields, got {len(cells)}", source=path, line=lineno
-            )
-        vals = []
-        for name in COLUMNS:
-            cell = cells[header.index(name)]
-            try:
-                v = float(cell)
-            except ValueError:
-                raise CalibrationError(
-                    "not a number", source=path, line=lineno, field=name, value=cell
-                ) from None
-            if not math.isfinite(v):
-                raise CalibrationError(
-                    "not a finite number", source=path, line=lineno, field=name, value=cell
-                )
-            vals.append(v)
-        rows.append(vals)
-        lines.append(lineno)
-    if header is None:
-        raise CalibrationError("file is empty (no header line)", source=path)
-    data = np.array(rows, float).reshape(len(rows), len(COLUMNS))
+    table = read_table(path, "the loads file", {*COLUMNS, "id"})
+    table.require(COLUMNS)
+    data, lines = table.numbers(COLUMNS), table.lines
     return Loads(path, lines, data[:, 0:6], data[:, 6:9], data[:, 9:12])
 
 
