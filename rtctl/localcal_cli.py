@@ -31,6 +31,7 @@ from rtctl.calibration_capture import append_row, existing_rows, row_values
 from rtctl.errors import CalibrationError
 from rtctl.geometry import invert, pose_to_matrix, quat_wxyz_to_rot
 from rtctl.path import ToolPath, load_path, save_path
+from rtctl.pathio.krllocal import write_local_program
 from rtctl.robot.localcal import (
     DEFAULT_MARGIN_MM,
     Box,
@@ -40,7 +41,6 @@ from rtctl.robot.localcal import (
     load_local,
     plan_poses,
 )
-from rtctl.robot.localkrl import write_local_program
 from rtctl.robot.model import THESIS_HOME_Q_DEG
 
 PLAN_FORMAT = "rtctl-local-plan/1"

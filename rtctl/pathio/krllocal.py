@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from rtctl.pathio.krlwrite import INI_FOLD
+
 # The kit's start pose's configuration (krl/rtctl_relative.dat): every pose of a plan is solved
 # continuously from it, so it keeps that configuration; T follows each pose's own joint signs.
 STATUS_S = 2
@@ -33,17 +35,7 @@ DECL INT ret     ; what each RSI function returns: RSIOK, or the reason it faile
 DECL INT contid  ; the context's id, from RSI_CREATE
 DECL INT i       ; the pose
 
-;FOLD INI
-  ;FOLD BASISTECH INI
-    GLOBAL INTERRUPT DECL 3 WHEN $STOPMESS==TRUE DO IR_STOPM ( )
-    INTERRUPT ON 3
-    BAS (#INITMOV,0 )
-  ;ENDFOLD (BASISTECH INI)
-  ;FOLD USER INI
-    ;Make your modifications here
-
-  ;ENDFOLD (USER INI)
-;ENDFOLD (INI)
+{ini}
 
 ; The frames the cut runs in: the model holds only for these.
 $BASE = BASE_DATA[RTCTL_BASE_NO]
@@ -125,6 +117,6 @@ def write_local_program(
         )
     lines.append("ENDDAT\n")
     src, dat = folder / "rtctl_local.src", folder / "rtctl_local.dat"
-    src.write_text(_SRC.format(n=n), encoding="utf-8")
+    src.write_text(_SRC.format(n=n, ini=INI_FOLD), encoding="utf-8")
     dat.write_text("".join(lines), encoding="utf-8")
     return [src, dat]
