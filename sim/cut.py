@@ -31,10 +31,8 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 
-def add_cut_arguments(p: argparse.ArgumentParser) -> None:
-    """Options of the simulated part (no part unless ``--part-thickness-mm`` is given)."""
-    g = p.add_argument_group("simulated part (digital twin)")
-    g.add_argument("--part-thickness-mm", type=float, help="carry a plate of this nominal thickness")
+def add_cell_choice(g: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """``--cell-seed`` / ``--cell-file`` and ``--cell-without``: which true cell (cell_truth)."""
     c = g.add_mutually_exclusive_group()
     c.add_argument(
         "--cell-seed",
@@ -49,8 +47,15 @@ def add_cut_arguments(p: argparse.ArgumentParser) -> None:
         default=[],
         metavar="GROUP",
         help="switch a group of the cell's physics to ideal (force, tool, runout, diameter, fixture, "
-        "seating, holder, plate, scan, variability); repeatable",
+        "seating, holder, plate, scan, variability, robot); repeatable",
     )
+
+
+def add_cut_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of the simulated part (no part unless ``--part-thickness-mm`` is given)."""
+    g = p.add_argument_group("simulated part (digital twin)")
+    g.add_argument("--part-thickness-mm", type=float, help="carry a plate of this nominal thickness")
+    add_cell_choice(g)
     g.add_argument(
         "--part-grid",
         type=Path,

@@ -89,16 +89,13 @@ def write_loads(
 
 
 def main(argv: list[str] | None = None) -> int:
-    from rtctl.sim.cut import cell_truth
+    from rtctl.sim.cut import add_cell_choice, cell_truth
 
     p = argparse.ArgumentParser(
         prog="rtctl sim load-cell",
         description="Write the loads CSV of a stiffness measurement (load cell, tracker) on a cell's arm.",
     )
-    c = p.add_mutually_exclusive_group()
-    c.add_argument("--cell-seed", type=int, help="the cell drawn with this seed (default: the centre cell)")
-    c.add_argument("--cell-file", type=Path, help="a saved draw")
-    p.add_argument("--cell-without", action="append", default=[], metavar="GROUP")
+    add_cell_choice(p)
     p.add_argument("--out", type=Path, required=True, help="the CSV to write")
     p.add_argument(
         "--force-n", type=float, default=300.0, help="the load along each direction (default 300 N)"

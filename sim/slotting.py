@@ -103,16 +103,13 @@ def write_series(truth: CellTruth, file: Path, *, noise: bool = True) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from rtctl.sim.cut import cell_truth
+    from rtctl.sim.cut import add_cell_choice, cell_truth
 
     p = argparse.ArgumentParser(
         prog="rtctl sim slotting",
         description="Write the mean-force CSV of a slotting test series (thesis table 4.1) on a drawn cell.",
     )
-    c = p.add_mutually_exclusive_group()
-    c.add_argument("--cell-seed", type=int, help="the cell drawn with this seed (default: the centre cell)")
-    c.add_argument("--cell-file", type=Path, help="a saved draw")
-    p.add_argument("--cell-without", action="append", default=[], metavar="GROUP")
+    add_cell_choice(p)
     p.add_argument("--out", type=Path, required=True, help="the CSV to write")
     p.add_argument("--no-noise", action="store_true", help="the law's means without the dynamometer's errors")
     args = p.parse_args(argv)
