@@ -7,8 +7,7 @@ per joint and has a few micrometres of play; the fit sees it only through the lo
 
 from __future__ import annotations
 
-import subprocess
-import sys
+import json
 import tomllib
 from pathlib import Path
 
@@ -22,6 +21,7 @@ from rtctl.robot.stiffness import fit_stiffness, read_loads_csv
 from rtctl.sim.cells import arm, centre_cell, draw_cell
 from rtctl.sim.loadcell import write_loads
 from rtctl.sim.robot_world import ModelWorld
+from tests.unit.robot.test_localcal import measure, rtctl
 
 REPO = Path(__file__).resolve().parents[3]
 EXAMPLE = REPO / "examples" / "thesis-cut.path"
@@ -88,17 +88,6 @@ def test_a_force_given_with_the_wrong_sign_is_refused_not_fitted(tmp_path: Path)
         fit_stiffness(RobotModel(tool_pose=THESIS_TOOL_POSE), flipped)
 
 
-def rtctl(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "rtctl.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=120,
-        check=False,
-    )
-
-
 @pytest.mark.slow
 def test_identified_stiffness_and_local_model_together_put_the_loaded_tool_on_the_path(
     tmp_path: Path,
@@ -117,14 +106,13 @@ def test_identified_stiffness_and_local_model_together_put_the_loaded_tool_on_th
     assert len(k) == 6
     # The local model, fitted on the twin's robot as in test_localcal (exact frames, noise).
     from rtctl.robot.localcal import fit_local, plan_poses
-    from tests.unit.robot.test_localcal import measure
 
     world = ModelWorld(arm=arm(draw_cell(3)))
     plan = plan_poses(
         RobotModel(tool_pose=THESIS_TOOL_POSE), load_path(EXAMPLE).commanded_mm_deg, 30, THESIS_HOME_Q_DEG
     )
     local = fit_local(*measure(world, plan.poses_mm_deg), plan.box)
-    (tmp_path / "local.json").write_text(__import__("json").dumps(local.to_json()))
+    (tmp_path / "local.json").write_text(json.dumps(local.to_json()))
     force = [str(v) for v in CUT_FORCE_N]
     for name, extra in (
         ("kinematic.path", ()),
