@@ -57,17 +57,14 @@ def measure(truth: CellTruth, force_n: float, seed: int, noise: bool = True) -> 
         for axis in range(3):
             for sign in (1.0, -1.0):
                 world.ptp(pose)
-                world.external_force_N = np.zeros(3)
-                world._update_outputs()
+                world.load(np.zeros(3))
                 before = world.true_tool_pose()[:3] + rng.normal(0.0, sd_tracker, 3)
                 f = np.zeros(3)
                 f[axis] = sign * force_n
-                world.external_force_N = f
-                world._update_outputs()
+                world.load(f)
                 after = world.true_tool_pose()[:3] + rng.normal(0.0, sd_tracker, 3)
                 read = f * gain + (rng.normal(0.0, 0.5, 3) if noise else 0.0)
                 rows.append([*world.q_act.tolist(), *read.tolist(), *(after - before).tolist()])
-    world.external_force_N = np.zeros(3)
     return rows
 
 

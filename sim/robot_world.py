@@ -73,6 +73,11 @@ class ModelWorld(World):
             tool_pose=self.robot.tool_pose, joint_stiffness_Nm_per_rad=arm.joint_stiffness_nm_per_rad
         )
 
+    def load(self, force_N: Vec) -> None:
+        """A force on the tool (N, base frame) from now, standing still: the true pose under it."""
+        self.external_force_N = np.asarray(force_N, float).copy()
+        self._update_outputs()
+
     def reset_robot(self, pose: Vec | None = None) -> None:
         super().reset_robot(pose)
         self.q_start = self.q_act.copy()

@@ -137,10 +137,9 @@ def test_identified_stiffness_and_local_model_together_put_the_loaded_tool_on_th
         errs = []
         for told, wanted in zip(path.commanded_mm_deg, path.points_mm_deg, strict=True):
             world.ptp(told)
-            world.external_force_N = CUT_FORCE_N.copy()
-            world._update_outputs()
+            world.load(CUT_FORCE_N)
             errs.append(np.linalg.norm(world.true_tool_pose()[:3] - wanted[:3]))
-            world.external_force_N = np.zeros(3)
+            world.load(np.zeros(3))
         return float(np.sqrt(np.mean(np.square(errs))))
 
     without, loaded = landing_rms_mm("kinematic.path"), landing_rms_mm("loaded.path")
