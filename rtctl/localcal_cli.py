@@ -30,10 +30,11 @@ from rtctl.calibration import PairsData, read_pairs_csv
 from rtctl.calibration_capture import append_row, existing_rows, row_values
 from rtctl.errors import CalibrationError
 from rtctl.geometry import invert, pose_to_matrix, quat_wxyz_to_rot
-from rtctl.path import ToolPath, load_path, save_path
+from rtctl.path import ROBOT_LOCAL, ToolPath, load_path, save_path
 from rtctl.pathio.krllocal import write_local_program
 from rtctl.robot.localcal import (
     DEFAULT_MARGIN_MM,
+    INSIDE_TOLERANCE_MM,
     Box,
     LocalModel,
     PosePlan,
@@ -277,17 +278,18 @@ def _apply(args: argparse.Namespace) -> int:
         )
     except CalibrationError as exc:
         raise CalibrationError(str(exc), source=args.file) from None
-    outside = model.box.outside_mm(commanded[:, :3])
-    if np.any(outside > 0.5):
+    outside_mm = model.box.outside_mm(commanded[:, :3])
+    n_outside = int(np.sum(outside_mm > INSIDE_TOLERANCE_MM))
+    if n_outside:
         print(
-            f"rtctl: warning: {int(np.sum(outside > 0.5))} points outside the calibrated volume "
-            f"(up to {outside.max():.1f} mm): their offsets are extrapolated",
+            f"rtctl: warning: {n_outside} points outside the calibrated volume "
+            f"(up to {outside_mm.max():.1f} mm): their offsets are extrapolated",
             file=sys.stderr,
         )
     before = path.point_offsets_mm_deg if path.point_offsets_mm_deg is not None else np.zeros_like(offsets)
     size = np.linalg.norm(offsets[:, :3], axis=1)
     provenance = dict(path.provenance)
-    provenance["robot_local"] = {
+    provenance[ROBOT_LOCAL] = {
         "model": str(args.local),
         "force_n": None if args.force_n is None else [float(v) for v in args.force_n],
         "held_out_rms_mm": round(model.rms_loo_mm, 4),
