@@ -140,9 +140,7 @@ def plan_poses(
     except PathPointError as exc:
         x, y, z = poses[exc.index, :3]
         raise CalibrationError(
-            f"pose {exc.index + 1} of the plan ({x:.1f}, {y:.1f}, {z:.1f} mm): {exc}".replace(
-                "path point", "point"
-            ),
+            f"pose {exc.index + 1} of the plan ({x:.1f}, {y:.1f}, {z:.1f} mm): {exc.detail}",
             field="poses",
             value=exc.kind,
         ) from exc

@@ -34,6 +34,7 @@ class PathPointError(RobotModelError):
 
     def __init__(self, message: str, *, index: int, kind: str, value: float, limit: float) -> None:
         self.index = index
+        self.detail = message  # what failed, without the point's index
         self.kind = kind
         self.value = value
         self.limit = limit
