@@ -30,7 +30,7 @@ from rtctl.calibration import PairsData, read_pairs_csv
 from rtctl.calibration_capture import append_row, existing_rows, row_values
 from rtctl.errors import CalibrationError
 from rtctl.geometry import invert, pose_to_matrix, quat_wxyz_to_rot
-from rtctl.path import ROBOT_LOCAL, ToolPath, load_path, save_path
+from rtctl.path import ToolPath, load_path, save_path
 from rtctl.pathio.krllocal import write_local_program
 from rtctl.robot.localcal import (
     DEFAULT_MARGIN_MM,
@@ -38,9 +38,11 @@ from rtctl.robot.localcal import (
     Box,
     LocalModel,
     PosePlan,
+    arm_deflection,
     fit_local,
     load_local,
     plan_poses,
+    robot_compensated,
 )
 from rtctl.robot.model import THESIS_HOME_Q_DEG
 
@@ -270,15 +272,16 @@ def _apply(args: argparse.Namespace) -> int:
     _need(args, "file", "local", "out")
     path = _base_path(args.file)
     model: LocalModel = load_local(args.local)
-    commanded = path.commanded_mm_deg
-    deflection = None if args.force_n is None else _deflection(args)
-    try:
-        _moved, offsets = model.compensate(
-            commanded, allow_extrapolation=args.allow_extrapolation, deflection_mm=deflection
-        )
-    except CalibrationError as exc:
-        raise CalibrationError(str(exc), source=args.file) from None
-    outside_mm = model.box.outside_mm(commanded[:, :3])
+    out, offsets = robot_compensated(
+        path,
+        model,
+        str(args.local),
+        deflection_mm=None if args.force_n is None else _deflection(args),
+        force_note=None if args.force_n is None else [float(v) for v in args.force_n],
+        allow_extrapolation=args.allow_extrapolation,
+        out_name=str(args.out),
+    )
+    outside_mm = model.box.outside_mm(path.commanded_mm_deg[:, :3])
     n_outside = int(np.sum(outside_mm > INSIDE_TOLERANCE_MM))
     if n_outside:
         print(
@@ -286,25 +289,8 @@ def _apply(args: argparse.Namespace) -> int:
             f"(up to {outside_mm.max():.1f} mm): their offsets are extrapolated",
             file=sys.stderr,
         )
-    before = path.point_offsets_mm_deg if path.point_offsets_mm_deg is not None else np.zeros_like(offsets)
-    size = np.linalg.norm(offsets[:, :3], axis=1)
-    provenance = dict(path.provenance)
-    provenance[ROBOT_LOCAL] = {
-        "model": str(args.local),
-        "force_n": None if args.force_n is None else [float(v) for v in args.force_n],
-        "held_out_rms_mm": round(model.rms_loo_mm, 4),
-        "offset_max_mm": round(float(size.max()), 4),
-        "mode": "open loop, compensated: run with feedback off (rtctl run --dry-run)",
-    }
-    out = ToolPath(
-        points_mm_deg=path.points_mm_deg,
-        feed_mm_min=path.feed_mm_min,
-        static_offset_mm_deg=path.static_offset_mm_deg,
-        point_offsets_mm_deg=before + offsets,
-        provenance=provenance,
-        source=str(args.out),
-    )
     save_path(out, args.out)
+    size = np.linalg.norm(offsets[:, :3], axis=1)
     print(
         f"{args.out}: {len(offsets)} points, the robot's predicted error taken out "
         f"({size.mean():.4f} mm mean, {size.max():.4f} mm max)"
@@ -332,12 +318,4 @@ def _deflection(args: argparse.Namespace) -> Callable[[np.ndarray], np.ndarray]:
     force = np.asarray(args.force_n, float)
     if not np.all(np.isfinite(force)):
         raise CalibrationError("the force must be finite", field="force_n", value=args.force_n)
-
-    def deflection_mm(poses: np.ndarray) -> np.ndarray:
-        out, q = np.empty((len(poses), 3)), np.asarray(THESIS_HOME_Q_DEG, float)
-        for i, pose in enumerate(poses):
-            q = robot.inverse_kinematics(pose, q)
-            out[i] = robot.cartesian_compliance_mm_per_N(q) @ force
-        return out
-
-    return deflection_mm
+    return arm_deflection(robot, force)

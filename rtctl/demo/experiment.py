@@ -39,12 +39,13 @@ from rtctl.compensation.planner import PlanInputs
 from rtctl.compensation.tooling import CutConditions
 from rtctl.compensation.uncertainty import within_interval
 from rtctl.demo.experiment_plans import PREDICTIVE, PlatePredictor, calibrate, thesis_plan
+from rtctl.demo.tracker_free import RobotKit, calibrate_robot, measured_force_scale
 from rtctl.errors import RtctlError
 from rtctl.examples import PLATE_X_MM, TIP_Z_MM, TOOL_DOWN_ABC_DEG, thesis_cut_path
 from rtctl.path import ToolPath, save_path
 from rtctl.recording import load_recording
 from rtctl.runtime.safety import Refusal
-from rtctl.testing.procs import CellProcess, DaemonProcess, free_port
+from rtctl.testing.procs import CellProcess, DaemonProcess, free_port, merge_config
 
 log = logging.getLogger(__name__)
 
@@ -58,7 +59,9 @@ STRATEGIES = (
     "compliant + angle",
     "predictive",
     "predictive spatial + angle",
+    "predictive, no tracker",
 )
+NO_TRACKER = "predictive, no tracker"
 # The README's first command (rtctl demo --quick, one plate, under 3 minutes): the reference, the
 # thesis's tables 4.7/4.8 (data-driven, rigid, compliant) and the product's best plan.  The rest
 # (compliant + angle, thesis figs. 4.19/4.20; predictive static) with --all-plans or --all.
@@ -73,6 +76,7 @@ METHOD = {
     "compliant + angle": "thesis ch. 4",
     "predictive": "past the thesis",
     "predictive spatial + angle": "past the thesis",
+    NO_TRACKER: "past the thesis (§5.3: no tracker)",
 }
 CYCLE_S = 0.004
 # The cell the demo cuts unless told otherwise (--cell-seed): a fixed draw, so two runs cut the
@@ -109,6 +113,9 @@ class ExperimentConfig:
     calibration_thickness_mm: float | None = None
     cell: CellCompliance | None = None
     strategies: tuple[str, ...] = STRATEGIES  # the plans cut on each plate ("none" always)
+    # The robot's local model and identified stiffness, for the cut without the tracker: measured
+    # once per run before the plates (rtctl/demo/tracker_free.py) unless given.
+    robot_kit: RobotKit | None = None
 
     def __post_init__(self) -> None:
         unknown = [s for s in self.strategies if s not in STRATEGIES]
@@ -407,6 +414,17 @@ class _Session:
         return str(r["file"])
 
 
+def path_error_mm(true_tool: np.ndarray, intended: ToolPath) -> np.ndarray:
+    """The true tool's distance (mm) from the intended path, normal to the feed (Y and Z at the
+    same X), over the plate; the feed's own lag is not a path error."""
+    want = intended.commanded_mm_deg
+    x = true_tool[:, 0]
+    inside = (x > PLATE_X_MM[0]) & (x < PLATE_X_MM[1])
+    dy = true_tool[inside, 1] - np.interp(x[inside], want[:, 0], want[:, 1])
+    dz = true_tool[inside, 2] - np.interp(x[inside], want[:, 0], want[:, 2])
+    return np.asarray(np.hypot(dy, dz), float)
+
+
 def _cut_segments(recording: Path) -> list[np.ndarray]:
     """Per-cycle tracking error norm (mm) of each stretch of the recording in the cut phase,
     over the cycles that had a measurement."""
@@ -546,9 +564,16 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
         raw_band = path_raw_band_z_mm(nominal, grid.geometry, inputs.tool.radius_mm)
 
         def cut(
-            strategy: str, doc: float | None, tilt: float = 0.0, note: str = "", path: ToolPath | None = None
+            strategy: str,
+            doc: float | None,
+            tilt: float = 0.0,
+            note: str = "",
+            path: ToolPath | None = None,
+            intended: ToolPath | None = None,
         ) -> Cut:
-            """Cut a static plan (programmed depth ``doc``, tool tilt), or ``path`` as given."""
+            """Cut a static plan (programmed depth ``doc``, tool tilt), or ``path`` as given.
+            ``intended``: an open-loop cut's path without the robot's planned offsets, which its
+            path error is measured against (the twin's true tool: no tracker measures it)."""
             c = Cut(strategy, doc, tilt, note)
             if doc is None:
                 say(f"[{t:g} mm] {strategy}: not compensable ({note}); no cut")
@@ -567,12 +592,22 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                     tilt_deg=tilt,
                     provenance={"strategy": strategy},
                 )
-            paths[strategy] = path
+            paths[strategy] = path if intended is None else intended
             h0 = s.holds
-            c.wall_s = robust(path, strategy, lambda: s.part("restore", "planed"))
+            c0 = [int(cell.request("stats")["cycles"])]
+
+            def restore() -> None:
+                s.part("restore", "planed")
+                c0[0] = int(cell.request("stats")["cycles"])  # the truth of the redone pass only
+
+            c.wall_s = robust(path, strategy, restore)
             c.holds = s.holds - h0
             time.sleep(0.3)  # the recorder flushes every 0.1 s: the cut's last cycles are on disk
-            seg = _cut_segments(daemon.recording())[-1]  # the cut phase just finished
+            if intended is None:
+                seg = _cut_segments(s.daemon.recording())[-1]  # the cut phase just finished
+            else:
+                truth = cell.request("truth", last=int(cell.request("stats")["cycles"]) - c0[0])
+                seg = path_error_mm(np.array(truth["true_tool"]), intended)
             if seg.size:  # else no cycle of it had a tool pose: no tracking figure (None)
                 c.tracking_rms_mm = float(np.sqrt(np.mean(seg**2)))
                 c.tracking_max_mm = float(seg.max())
@@ -607,6 +642,23 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                 (planed, none.scan_file),
             )
             cell_info = {"fitted_here": True, "file": str(cal_file), **fit.as_dict()}
+            if cfg.robot_kit is not None and NO_TRACKER in cfg.strategies:
+                # The same tracker-guided cut measures the cut's force on the arm, for the cuts
+                # without the tracker (rtctl/demo/tracker_free.py).
+                scale, force_info = measured_force_scale(
+                    cfg.robot_kit,
+                    s.daemon.recording(),
+                    inputs,
+                    inputs.cutting_coefficients(),
+                    none.actual_doc_mm,
+                )
+                cfg = replace(cfg, robot_kit=replace(cfg.robot_kit, force_scale=scale))
+                cell_info["tool_force"] = force_info
+                say(
+                    f"[{t:g} mm] the arm under this cut: deflected "
+                    f"{force_info['measured_deflection_mm']} mm, the force model's "
+                    f"{force_info['model_deflection_mm']} mm: its force x {scale:.3f}"
+                )
             say(
                 f"[{t:g} mm] cell fitted from this cut: vise {compliance.vise_rad_per_n_mm:.3e} "
                 f"rad/(N·mm), translational {compliance.translational_mm_per_n:.3e} mm/N; its model "
@@ -655,6 +707,38 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                 else f"offset {off[0]:+.3f} mm",
                 path=ppath,
             )
+        if NO_TRACKER in want:
+            # The best plan's path, and the robot's predicted error on top, streamed open loop by a
+            # daemon without a tracker (feedback off: rtctl run --dry-run).
+            try:
+                pp, best = predictor.plan("predictive spatial + angle")
+            except RtctlError as exc:
+                cut(NO_TRACKER, None, note=str(exc))
+            else:
+                assert cfg.robot_kit is not None  # run_experiment calibrates it
+                planned = cfg.robot_kit.compensate(
+                    best, inputs, inputs.cutting_coefficients(), work / "no-tracker.path"
+                )
+                s.daemon.stop()
+                open_cfg = merge_config({"control": {"feedback": False}}, daemon_cfg)
+                s.daemon = _start(
+                    stack,
+                    lambda: DaemonProcess(
+                        work, rsi_port, None, config=open_cfg, name="no-tracker", max_seconds=3600
+                    ),
+                    say,
+                )
+                _wait_connected(s.daemon)
+                said = planned.robot_offsets or {}
+                cut(
+                    NO_TRACKER,
+                    cfg.desired_doc_mm + float(pp.offset_y_mm.mean()),
+                    float(pp.tilt_deg.mean()),
+                    note=f"robot offsets up to {said.get('offset_max_mm', 0.0):.3f} mm, "
+                    f"local model held out {said.get('held_out_rms_mm', 0.0):.4f} mm",
+                    path=planned,
+                    intended=best,
+                )
         for c in cuts:  # the calibrated model's prediction for every path that was cut
             if c.strategy in paths:
                 st = predictor.predict(paths[c.strategy])
@@ -662,7 +746,7 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                 c.predicted_interval_mm = st.interval_mm
         robot = cell.request("stats")
         part = s.part("state")
-        daemon.stop()
+        s.daemon.stop()
         open_loop = None
         if cfg.open_loop_pass and not calibration_only:
             say(f"[{t:g} mm] open-loop air pass (no tracker feedback, 20 mm off the wall)")
@@ -764,7 +848,8 @@ def _wait_connected(daemon: DaemonProcess, timeout_s: float = 30.0) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         st = daemon.api("status")
-        if st["robot_connected"] and (st["tracker"] is None or st["tracker"]["connected"]):
+        tracker = st["tracker"]  # None: none configured; "used" False: feedback off, none needed
+        if st["robot_connected"] and (tracker is None or not tracker.get("used", True) or tracker["connected"]):
             return
         time.sleep(0.1)
     raise RtctlError("robot or tracker did not connect to the daemon")
@@ -814,6 +899,9 @@ def run_experiment(cfg: ExperimentConfig) -> list[ThicknessResult]:
     ``cfg.coefficients`` is given), as a user with a dynamometer starts."""
     if cfg.coefficients is None:
         cfg = replace(cfg, coefficients=slotting_coefficients(cfg))
+    if NO_TRACKER in cfg.strategies and cfg.robot_kit is None:
+        kit = calibrate_robot(cfg.workdir / "robot-local", cfg.cell_seed, cfg.desired_doc_mm, cfg.progress)
+        cfg = replace(cfg, robot_kit=kit)
     thick = list(cfg.thicknesses_mm)
     cal = cfg.calibration_thickness_mm if cfg.calibration_thickness_mm is not None else thick[0]
     results: list[ThicknessResult] = []
@@ -828,6 +916,10 @@ def run_experiment(cfg: ExperimentConfig) -> list[ThicknessResult]:
             first = run_thickness(cal, cfg, calibration_only=True)
             cfg.progress(f"[{cal:g} mm] calibration: {first.wall_s:.0f} s")
         cell = load_cell(Path(first.cell["file"]))
+        if cfg.robot_kit is not None and "tool_force" in first.cell:
+            cfg = replace(
+                cfg, robot_kit=replace(cfg.robot_kit, force_scale=first.cell["tool_force"]["force_scale"])
+            )
     for t in thick:
         results.append(run_thickness(t, replace(cfg, cell=cell, calibration_thickness_mm=cal)))
     order = {t: i for i, t in enumerate(cfg.thicknesses_mm)}

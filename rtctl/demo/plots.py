@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rtctl.compensation.measure import fit_plane, load_point_cloud
-from rtctl.demo.experiment import ThicknessResult
+from rtctl.demo.experiment import NO_TRACKER, ThicknessResult
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -74,20 +74,22 @@ def write_plots(results: list[ThicknessResult], out: Path) -> list[Path]:
         for c in cuts:
             if c.tracking_trace_mm:
                 tr = np.array(c.tracking_trace_mm)
-                ax.plot(np.linspace(0, 100, tr.size), tr, lw=0.8, label=c.strategy)
+                # A cut without the tracker has no tracker figure: its trace is the twin's truth.
+                label = c.strategy + (" (twin's true tool)" if c.strategy == NO_TRACKER else "")
+                ax.plot(np.linspace(0, 100, tr.size), tr, lw=0.8, label=label)
         if r.open_loop_tracking_mm:
             ax.axhline(
                 r.open_loop_tracking_mm["rms"],
                 color="k",
                 ls="--",
                 lw=0.8,
-                label="no feedback (air pass, RMS)",
+                label="no feedback, no local model (air pass, RMS)",
             )
         ax.set_xlabel("progress along the cut (%)")
         ax.set_ylabel("tracking error |e| (mm)")
         ax.set_yscale("log")
         fig.legend(fontsize=7, loc="outside right upper")  # beside the traces, never over them
-        ax.set_title(f"{r.thickness_mm:g} mm plate: tool path error measured by the tracker", fontsize=10)
+        ax.set_title(f"{r.thickness_mm:g} mm plate: tool path error", fontsize=10)
         f = out / f"tracking-{r.thickness_mm:g}mm.png"
         fig.savefig(f, dpi=110)
         plt.close(fig)

@@ -21,6 +21,7 @@ from typing import Any
 from rtctl.demo.experiment import (
     DEMO_CELL_SEED,
     METHOD,
+    NO_TRACKER,
     QUICK_STRATEGIES,
     STRATEGIES,
     ExperimentConfig,
@@ -49,6 +50,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--all-plans",
         action="store_true",
         help="cut every plan (adds compliant + angle and predictive static; default with --all)",
+    )
+    p.add_argument(
+        "--plans",
+        nargs="+",
+        choices=STRATEGIES,
+        metavar="PLAN",
+        help="cut these plans (and 'none', the reference, always): " + ", ".join(map(repr, STRATEGIES)),
     )
     p.add_argument("--no-open-loop", action="store_true", help="skip the open-loop air pass")
     p.add_argument(
@@ -89,7 +97,9 @@ def run_demo(args: argparse.Namespace) -> int:
         f"  the cell: drawn from sim/cells.toml with seed {args.cell_seed} (--cell-seed); the planner "
         "learns it from slotting tests and scans only"
     )
-    plans = STRATEGIES if args.all or args.all_plans else QUICK_STRATEGIES
+    plans: tuple[str, ...] = STRATEGIES if args.all or args.all_plans else QUICK_STRATEGIES
+    if args.plans:
+        plans = tuple(p for p in STRATEGIES if p == "none" or p in args.plans)
     _progress(f"  plans: {', '.join(plans)}" + ("" if plans == STRATEGIES else " (every plan: --all-plans)"))
     # Per plate: planing, one cut per strategy, the open-loop air pass (rtctl/demo/progress.py); and the
     # calibration plate's planing and uncompensated cut when it is not one of them.
@@ -148,8 +158,10 @@ def summarize(results: list[ThicknessResult], feed_scale: float, wall_s: float) 
     loop = []
     for r in results:
         lat = r.robot["latency_us"]
-        fb = [c.tracking_rms_mm for c in r.cuts if c.tracking_rms_mm is not None]
-        fbmax = [c.tracking_max_mm for c in r.cuts if c.tracking_max_mm is not None]
+        closed = [c for c in r.cuts if c.strategy != NO_TRACKER]
+        fb = [c.tracking_rms_mm for c in closed if c.tracking_rms_mm is not None]
+        fbmax = [c.tracking_max_mm for c in closed if c.tracking_max_mm is not None]
+        nt = next((c for c in r.cuts if c.strategy == NO_TRACKER and c.tracking_rms_mm is not None), None)
         loop.append(
             {
                 "thickness_mm": r.thickness_mm,
@@ -161,6 +173,11 @@ def summarize(results: list[ThicknessResult], feed_scale: float, wall_s: float) 
                 "tracking_error_mm": {
                     "with_feedback": {"rms": max(fb) if fb else None, "max": max(fbmax) if fbmax else None},
                     "without_feedback": r.open_loop_tracking_mm,
+                    # The cut without the tracker, the robot's error planned out: the twin's true
+                    # tool against the intended path, normal to the feed.
+                    "without_tracker_local_model": None
+                    if nt is None
+                    else {"rms": nt.tracking_rms_mm, "max": nt.tracking_max_mm},
                 },
                 "physics_step_us": r.part["step_us"],
                 "max_cutting_force_n": r.part["max_force_n"],
@@ -275,6 +292,12 @@ def print_summary(s: dict[str, Any]) -> None:
             f"max {_f(fb['max'], '.3f')} mm; without feedback RMS {_f(ol.get('rms'), '.3f')} mm "
             f"max {_f(ol.get('max'), '.3f')} mm (air pass)"
         )
+        if te.get("without_tracker_local_model"):
+            nt = te["without_tracker_local_model"]
+            print(
+                f"  without the tracker, the robot's error planned out: RMS {nt['rms']:.3f} mm max "
+                f"{nt['max']:.3f} mm (the cut; the twin's true tool, normal to the feed)"
+            )
         st = lp["physics_step_us"]
         print(
             f"  twin physics per cycle p50 {st['p50']:.0f} µs p99 {st['p99']:.0f} µs; "

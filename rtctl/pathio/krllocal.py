@@ -8,6 +8,7 @@ cutting program's), and the context is rtctl_relative.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -120,3 +121,13 @@ def write_local_program(
     src.write_text(_SRC.format(n=n, ini=INI_FOLD), encoding="utf-8")
     dat.write_text("".join(lines), encoding="utf-8")
     return [src, dat]
+
+
+_XLOC = re.compile(r"XLOC\[(\d+)\]=\{X ([-\d.]+),Y ([-\d.]+),Z ([-\d.]+),A ([-\d.]+),B ([-\d.]+),C ([-\d.]+)")
+
+
+def read_local_poses(dat: Path) -> list[tuple[float, ...]]:
+    """XLOC[1..n] of a written rtctl_local.dat, in order, as X, Y, Z, A, B, C (mm, deg): the poses
+    the robot runs (to the .dat's precision)."""
+    found = sorted(_XLOC.findall(dat.read_text(encoding="utf-8")), key=lambda m: int(m[0]))
+    return [tuple(float(v) for v in m[1:]) for m in found]

@@ -39,7 +39,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.stats import qmc
 
 from rtctl.errors import CalibrationError
-from rtctl.robot.model import RobotModel
+from rtctl.path import ROBOT_LOCAL, ToolPath
+from rtctl.robot.model import THESIS_HOME_Q_DEG, RobotModel
 from rtctl.robot.pathcheck import PathPointError, check_path
 
 Vec = NDArray[np.float64]
@@ -295,3 +296,61 @@ def load_local(file: str | Path) -> LocalModel:
     except (KeyError, TypeError, ValueError) as exc:
         raise CalibrationError(f"missing or not a number: {exc}", source=src) from None
     return LocalModel(Box(lo, hi), coef, fit, loo, loo_max, poses, str(data.get("pairs", "")))
+
+
+def arm_deflection(robot: RobotModel, force_n: ArrayLike) -> Callable[[Vec], Vec]:
+    """The arm's deflection (N, 3, mm) at poses (N, 6) under the cut's force on the tool (N, base
+    frame): one force (3,) for every pose, or one per pose (N, 3); with ``robot``'s joint stiffness."""
+    force = np.asarray(force_n, float)
+    if not np.all(np.isfinite(force)):
+        raise CalibrationError("the force must be finite", field="force_n")
+
+    def deflection_mm(poses: Vec) -> Vec:
+        f = np.broadcast_to(force, (len(poses), 3))
+        out, q = np.empty((len(poses), 3)), np.asarray(THESIS_HOME_Q_DEG, float)
+        for i, pose in enumerate(poses):
+            q = robot.inverse_kinematics(pose, q)
+            out[i] = robot.cartesian_compliance_mm_per_N(q) @ f[i]
+        return out
+
+    return deflection_mm
+
+
+def robot_compensated(
+    path: ToolPath,
+    model: LocalModel,
+    model_name: str,
+    *,
+    deflection_mm: Callable[[Vec], Vec] | None = None,
+    force_note: object = None,
+    allow_extrapolation: bool = False,
+    out_name: str = "",
+) -> tuple[ToolPath, Vec]:
+    """``path`` with the robot's predicted error (and the arm's deflection under the cut) taken out,
+    as per-point offsets added to its own; ``provenance.robot_local`` says so, and the daemon runs
+    it only with feedback off.  Also the offsets (N, 6)."""
+    commanded = path.commanded_mm_deg
+    try:
+        _moved, offsets = model.compensate(
+            commanded, allow_extrapolation=allow_extrapolation, deflection_mm=deflection_mm
+        )
+    except CalibrationError as exc:
+        raise CalibrationError(str(exc), source=path.source) from None
+    before = path.point_offsets_mm_deg if path.point_offsets_mm_deg is not None else np.zeros_like(offsets)
+    provenance = dict(path.provenance)
+    provenance[ROBOT_LOCAL] = {
+        "model": model_name,
+        "force_n": force_note,
+        "held_out_rms_mm": round(model.rms_loo_mm, 4),
+        "offset_max_mm": round(float(np.linalg.norm(offsets[:, :3], axis=1).max()), 4),
+        "mode": "open loop, compensated: run with feedback off (rtctl run --dry-run)",
+    }
+    out = ToolPath(
+        points_mm_deg=path.points_mm_deg,
+        feed_mm_min=path.feed_mm_min,
+        static_offset_mm_deg=path.static_offset_mm_deg,
+        point_offsets_mm_deg=before + offsets,
+        provenance=provenance,
+        source=out_name,
+    )
+    return out, offsets

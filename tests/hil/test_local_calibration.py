@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from rtctl.pathio.krllocal import read_local_poses
 from rtctl.recording import load_recording
 from rtctl.rsi_config import parse_ethernet_config
 from rtctl.summary import summarize
@@ -45,15 +46,6 @@ def rtctl(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[st
         timeout=timeout_s,
         check=False,
     )
-
-
-def dat_poses(dat: Path) -> list[str]:
-    """XLOC[1..n] of the written program, as the emulator's X,Y,Z,A,B,C."""
-    found = re.findall(
-        r"XLOC\[(\d+)\]=\{X ([-\d.]+),Y ([-\d.]+),Z ([-\d.]+),A ([-\d.]+),B ([-\d.]+),C ([-\d.]+)",
-        dat.read_text(),
-    )
-    return [",".join(p[1:]) for p in sorted(found, key=lambda p: int(p[0]))]
 
 
 def rms(d: np.ndarray) -> float:
@@ -95,7 +87,7 @@ def test_a_local_calibration_takes_the_robots_error_out_of_a_cut_without_the_tra
         "--out", str(tmp_path / "plan.json"), "--krl", str(tmp_path / "krl"),
     )  # fmt: skip
     assert planned.returncode == 0, planned.stderr
-    poses = dat_poses(tmp_path / "krl" / "rtctl_local.dat")
+    poses = [",".join(map(str, p)) for p in read_local_poses(tmp_path / "krl" / "rtctl_local.dat")]
     assert len(poses) == POSES
 
     # The plan's program on the robot; the daemon idle, answering; one capture for all poses.
