@@ -849,7 +849,8 @@ def _wait_connected(daemon: DaemonProcess, timeout_s: float = 30.0) -> None:
     while time.monotonic() < deadline:
         st = daemon.api("status")
         tracker = st["tracker"]  # None: none configured; "used" False: feedback off, none needed
-        if st["robot_connected"] and (tracker is None or not tracker.get("used", True) or tracker["connected"]):
+        needed = tracker is not None and tracker.get("used", True)
+        if st["robot_connected"] and (not needed or tracker["connected"]):
             return
         time.sleep(0.1)
     raise RtctlError("robot or tracker did not connect to the daemon")
