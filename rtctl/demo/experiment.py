@@ -147,8 +147,9 @@ class Cut:
 
     @property
     def predicted_is_target(self) -> bool:
-        """A predictive plan drives its own model's error to ~0: its "prediction" is the target."""
-        return self.strategy in PREDICTIVE
+        """A predictive plan drives its own model's error to ~0: its "prediction" is the target
+        (the cut without the tracker is the best predictive plan's path)."""
+        return self.strategy in PREDICTIVE or self.strategy == NO_TRACKER
 
     @property
     def in_interval(self) -> bool | None:

@@ -7,8 +7,8 @@ local capture`` takes one pair per pose from the daemon; ``fit`` and ``apply`` m
 daemon streams it with the tracker out of the loop (``--dry-run``).  The truth is the twin's true
 tool, which neither the daemon nor the fit sees.
 
-The air cut measures the robot's kinematic error only: no cutting force deflects the arm here
-(the identified stiffness of issue 31's second part is not built).
+The air cut measures the robot's kinematic error only: no cutting force deflects the arm here.
+The cut under load, with the arm's identified stiffness, is tests/hil/test_twin.py's.
 """
 
 from __future__ import annotations
@@ -26,7 +26,6 @@ import pytest
 from rtctl.pathio.krllocal import read_local_poses
 from rtctl.recording import load_recording
 from rtctl.rsi_config import parse_ethernet_config
-from rtctl.summary import summarize
 from rtctl.testing.plugin import shared_machine_cell, shared_machine_config
 from tests.hil.test_sgm import cut_deviation
 
@@ -57,7 +56,6 @@ class OpenLoop:
     deviation_mm: np.ndarray  # the twin's true tool (y, z) off the nominal line, in the pass
     said: str  # the status's tracker.open_loop
     loop: set[str]  # the recording's loop column over the cut
-    tracked_rms_mm: float  # the error the recording saw through the (unused) tracker
     injected_yz_mm: np.ndarray  # the twin's kinematic error at the end pose
 
 
@@ -75,8 +73,7 @@ def open_loop_cut(rtctl_cell: Any, rtctl_daemon: Any, path: str) -> OpenLoop:
     cell.stop()
     rec = load_recording(daemon.recording())
     loop = set(rec["loop"][rec["state"] == "running"].tolist())  # before the path loads: "open"
-    tracked = summarize(rec)["error_cut_mm"]["rms"]
-    return OpenLoop(cut_deviation(truth), said, loop, tracked, injected)
+    return OpenLoop(cut_deviation(truth), said, loop, injected)
 
 
 def test_a_local_calibration_takes_the_robots_error_out_of_a_cut_without_the_tracker(  # type: ignore[no-untyped-def]
@@ -127,24 +124,20 @@ def test_a_local_calibration_takes_the_robots_error_out_of_a_cut_without_the_tra
     )
     assert applied.returncode == 0, applied.stderr
 
-    # Open loop, as planned and as compensated: the twin's true tool against the nominal line.
-    plain = open_loop_cut(rtctl_cell, rtctl_daemon, EXAMPLE)
+    # Open loop, as compensated: the twin's true tool against the nominal line.  Uncompensated,
+    # the tool carries the twin's injected error (the demo's air pass, tests/hil/test_demo_script.py;
+    # the status and the recording say "uncompensated" and "open": tests/unit/runtime/test_open_loop.py).
     local = open_loop_cut(rtctl_cell, rtctl_daemon, compensated)
-    # Without feedback and without the model the tool carries the robot's own error: the twin's
-    # injected error, which the recording sees through the tracker it does not use.
-    assert np.allclose(plain.deviation_mm.mean(axis=0), plain.injected_yz_mm, atol=0.02)
-    assert plain.tracked_rms_mm > 0.7
     # The operator is told which: the status (and the TUI from it), and every recorded cycle.
-    assert plain.said.startswith("uncompensated") and plain.loop == {"open"}
     assert (
         local.said.startswith("compensated") and "local.json" in local.said and local.loop == {"open-planned"}
     )
-    a, b = rms(plain.deviation_mm), rms(local.deviation_mm)
+    a, b = float(np.linalg.norm(local.injected_yz_mm)), rms(local.deviation_mm)
     print(
-        f"open loop along the thesis cut: {a:.4f} mm RMS uncompensated, {b:.4f} mm with the local "
-        f"model of {POSES} poses (held out {held_out:.4f} mm)"
+        f"open loop along the thesis cut: the robot's own error {a:.4f} mm (y, z at the cut), "
+        f"{b:.4f} mm RMS with the local model of {POSES} poses (held out {held_out:.4f} mm)"
     )
-    assert len(local.deviation_mm) > 1000 and len(plain.deviation_mm) > 1000
+    assert len(local.deviation_mm) > 1000
     assert a > 0.5  # the twin's robot is off by about a millimetre at the cut
     assert b <= 0.05  # the issue's goal, tracker-free (tracker-guided: about 0.03)
     assert held_out < 0.05

@@ -24,6 +24,7 @@ only learn from slotting tests and scans.
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -31,6 +32,7 @@ import pytest
 
 from rtctl.compensation.cell import load_cell
 from rtctl.demo.experiment import (
+    NO_TRACKER,
     STRATEGIES,
     ExperimentConfig,
     ThicknessResult,
@@ -38,6 +40,7 @@ from rtctl.demo.experiment import (
     slotting_coefficients,
     table,
 )
+from rtctl.demo.tracker_free import calibrate_robot
 from rtctl.plan_cache import default_cache_dir
 
 pytestmark = [pytest.mark.hil, pytest.mark.timeout(1200)]
@@ -71,10 +74,17 @@ def twin(tmp_path_factory: pytest.TempPathFactory) -> dict[float, ThicknessResul
     )
     try:
         cfg = replace(cfg, coefficients=slotting_coefficients(cfg))  # the dynamometer, first
+        # The robot's local model and the arm's stiffness, for the cuts without the tracker.
+        kit = calibrate_robot(work / "robot-local", cfg.cell_seed, cfg.desired_doc_mm, log.append)
+        cfg = replace(cfg, robot_kit=kit)
         for t in THICKNESSES_MM:
             one = replace(cfg, thicknesses_mm=(t,), open_loop_pass=False)  # the demo test has it
             if t != CALIBRATION_MM:
-                one = replace(one, cell=load_cell(Path(out[CALIBRATION_MM].cell["file"])))
+                first = out[CALIBRATION_MM].cell  # the cell and the arm's load: from its one cut
+                scale = first["tool_force"]["force_scale"]
+                one = replace(
+                    one, cell=load_cell(Path(first["file"])), robot_kit=replace(kit, force_scale=scale)
+                )
             out[t] = run_thickness(t, one)
     finally:
         print("\n".join(log))
@@ -189,3 +199,22 @@ def test_twin_physics_fits_the_cycle(twin: dict[float, ThicknessResult]) -> None
         # The thesis's ~170 N at 1 mm, less where the drawn runout takes flutes out of the cut;
         # the thesis-recipe plans program up to ~3.6 mm at 3 mm (the rigid one).
         assert 50.0 < r.part["max_force_n"] < 400.0
+
+
+def test_without_the_tracker_the_cut_follows_the_path_and_leaves_the_tracker_guided_part(
+    twin: dict[float, ThicknessResult],
+) -> None:
+    # Issue 31: the robot's error planned out (a local model of 24 poses, the arm's identified
+    # stiffness under the cut's force measured on the 6 mm calibration cut), no tracker in the
+    # loop; the path error is the twin's true tool against the intended path, normal to the feed.
+    for r in twin.values():
+        free, guided = r.cut(NO_TRACKER), r.cut("predictive spatial + angle")
+        held_out = re.search(r"held out ([\d.]+) mm", free.note)
+        print(
+            f"{r.thickness_mm:g} mm: without the tracker path error {free.tracking_rms_mm} mm RMS, part "
+            f"error {free.error_mm} mm; tracker-guided {guided.error_mm} mm ({free.note})"
+        )
+        assert held_out is not None and float(held_out.group(1)) < 0.05  # the calibration's held-out residual
+        assert free.tracking_rms_mm is not None and free.tracking_rms_mm <= 0.05  # guided: ~0.03, none: ~0.94
+        assert free.error_mm is not None and guided.error_mm is not None
+        assert abs(free.error_mm - guided.error_mm) <= 0.02, table([r])
