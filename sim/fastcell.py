@@ -115,6 +115,36 @@ class LoopResidual:
         return out
 
 
+class OpenLoopRobot:
+    """The twin's robot with no tracker in the loop: where the tool really is when the robot is told
+    a pose.  Its kinematic error (sim/robot_error.py, the real-time cell's model world) and its
+    arm's deflection under the cut's force with the drawn stiffness, linear in the force (the
+    model world's play under a torque, a few µm, is left out).  Also what a tracker reads of the
+    robot standing on a pose, for a local calibration (the tracker's noise of the drawn cell)."""
+
+    def __init__(self, truth: Any) -> None:
+        from rtctl.sim.cells import arm  # type: ignore[import-not-found,unused-ignore]
+        from rtctl.sim.robot_world import ModelWorld  # type: ignore[import-not-found,unused-ignore]
+
+        self.world = ModelWorld(arm=arm(truth))
+        self.tracker_sd_mm = float(truth["variability.tracker_noise_mm"])
+
+    def at(self, poses_mm_deg: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(N, 3) the tool's error unloaded and (N, 3, 3) the arm's compliance (mm/N) at poses."""
+        kin, comp = np.empty((len(poses_mm_deg), 3)), np.empty((len(poses_mm_deg), 3, 3))
+        for i, pose in enumerate(poses_mm_deg):
+            self.world.ptp(pose)
+            self.world.load(np.zeros(3))
+            kin[i] = self.world.true_tool_pose()[:3] - pose[:3]
+            comp[i] = self.world.arm_compliance_mm_per_N()
+        return kin, comp
+
+    def tracker_mm(self, pose_mm_deg: FloatArray, rng: np.random.Generator) -> FloatArray:
+        """The tool's position as the tracker reads it with the robot standing on the pose."""
+        kin, _ = self.at(np.asarray(pose_mm_deg, float)[None, :])
+        return np.asarray(pose_mm_deg[:3] + kin[0] + rng.normal(0.0, self.tracker_sd_mm, 3), float)
+
+
 def robot_compliance_mm_n(
     joint_stiffness_nm_per_rad: tuple[float, ...] | None = None,
     pose_mm_deg: tuple[float, ...] = (1525.0, -11.7, 810.0, 0.0, 0.0, 180.0),
@@ -172,6 +202,8 @@ class FastCell:
         else:
             self._compliance = np.zeros((3, 3))
         self._snapshots: dict[str, FloatArray] = {}
+        self.open_loop: OpenLoopRobot | None = None  # made for the first cut without the tracker
+        self.last_cut: tuple[FloatArray, FloatArray] = (np.zeros((0, 6)), np.zeros((0, 3)))
         self.steps = 0  # quasi-static steps taken since the cell was made (tests bound it)
 
     # ----- the plate -----
@@ -196,8 +228,10 @@ class FastCell:
 
         self.run(thesis_cut_path(0.0, feed_mm_min))
 
-    def run(self, path: ToolPath) -> None:
-        """Cut along the path's commanded poses at its feed (x ``feed_scale``), from rest."""
+    def run(self, path: ToolPath, tracker: bool = True) -> None:
+        """Cut along the path's commanded poses at its feed (x ``feed_scale``), from rest; with the
+        tracker loop (``tracker``), or open loop: the robot's own error and the arm's whole
+        deflection in the cut (:class:`OpenLoopRobot`)."""
         part = self.part
         poses = path.commanded_mm_deg
         seg = np.linalg.norm(np.diff(poses[:, :3], axis=0), axis=1)
@@ -213,16 +247,40 @@ class FastCell:
         part.restore(part.snapshot())  # the wall at rest, as after the demo's back-off
         force_tool = np.zeros(3)
         dt_s = CYCLE_S * cycles
-        for p in pose:
+        if not tracker:
+            if self.open_loop is None:
+                self.open_loop = OpenLoopRobot(self.truth)
+            kin_pts, comp_pts = self.open_loop.at(poses)  # at the path's points; smooth between
+            kin = np.stack([np.interp(at, s_mm, kin_pts[:, j]) for j in range(3)], axis=1)
+            comp = np.stack([np.interp(at, s_mm, comp_pts[:, j // 3, j % 3]) for j in range(9)], axis=1)
+        forces = np.empty((len(pose), 3))
+        for k, p in enumerate(pose):
             tip = p[:3].copy()
-            if self.loop is not None:
+            if not tracker:
+                tip += kin[k] + comp[k].reshape(3, 3) @ force_tool
+            elif self.loop is not None:
                 tip += self.loop.step(self._compliance @ force_tool, cycles)
             tip += self.variability.tool_offset_mm(float(p[0]))
             part._v_mm_s = v_mm_s  # the feed is given; the part's filter is for real cycles
             part._last_tip = None
             res = part.step(tip, -tool_z_axis(p), dt_s)
             force_tool = -res.force_part_n
+            forces[k] = force_tool
             self.steps += 1
+        self.last_cut = (pose, forces)
+
+    def arm_deflection_seen_mm(self, x_mm: tuple[float, float], rng: np.random.Generator) -> FloatArray:
+        """What the tracker loop took out of the arm's deflection over ``x_mm`` of the last cut: the
+        mean force there on the arm's true compliance, with the tracker's noise over those cycles
+        (what rtctl/demo/tracker_free.py reads from a recording in the real-time cell)."""
+        pose, forces = self.last_cut
+        inside = (pose[:, 0] > x_mm[0]) & (pose[:, 0] < x_mm[1])
+        if self.open_loop is None:
+            self.open_loop = OpenLoopRobot(self.truth)
+        _kin, comp = self.open_loop.at(pose[inside][len(pose[inside]) // 2][None, :])
+        n = max(1, int(inside.sum()))
+        noise = rng.normal(0.0, self.open_loop.tracker_sd_mm / math.sqrt(n), 3)
+        return np.asarray(comp[0] @ forces[inside].mean(axis=0) + noise, float)
 
     # ----- measuring -----
     def scan(self, name: str | None = None, *, surface: str = "current") -> FloatArray:

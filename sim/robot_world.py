@@ -135,3 +135,7 @@ class ModelWorld(World):
     def kinematic_error(self) -> Vec:
         e: Vec = self._true - self.actual
         return e
+
+    def arm_compliance_mm_per_N(self) -> Vec:
+        """(3, 3) the arm's own translational compliance where it stands (its drawn stiffness)."""
+        return np.asarray(self._physical.cartesian_compliance_mm_per_N(self.q_act), float)

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from rtctl.bench.robustness_cell import PLANS, StudyConfig, run_cell
+from rtctl.bench.robustness_cell import NO_TRACKER, PLANS, StudyConfig, run_cell
 from rtctl.errors import InputError
 
 JSON_NAME = "robustness.json"
@@ -136,7 +136,28 @@ def summarize(cells: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, Any]
                 "median_abs_error_mm": float(np.median(np.abs(err))) if err.size else None,
                 "coverage": float(np.mean(inside)) if inside else None,
             }
+            if plan == NO_TRACKER:
+                out[plan][t] |= _beside_guided(cells, t)
     return out
+
+
+def _beside_guided(cells: list[dict[str, Any]], t: str) -> dict[str, Any]:
+    """The cut without the tracker against the same plan tracker-guided, cell by cell (issue 31's
+    goal: within 0.02 mm): the median and the 90th percentile of |difference|, and the worst."""
+    diff = []
+    for c in cells:
+        plans = {p["plan"]: p["error_mm"] for p in c["thicknesses"].get(t, {}).get("plans", [])}
+        free, guided = plans.get(NO_TRACKER), plans.get("predictive spatial + angle")
+        if free is not None and guided is not None:
+            diff.append(abs(free - guided))
+    if not diff:
+        return {}
+    d = np.array(diff)
+    return {
+        "median_abs_diff_from_guided_mm": float(np.median(d)),
+        "p90_abs_diff_from_guided_mm": float(np.percentile(d, 90)),
+        "max_abs_diff_from_guided_mm": float(d.max()),
+    }
 
 
 def write_json(file: Path, doc: dict[str, Any]) -> None:

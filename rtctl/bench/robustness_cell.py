@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from rtctl.bench.robustness_robot import robot_kit
 from rtctl.compensation.cell import CellCompliance
 from rtctl.compensation.cutscan import path_raw_band_z_mm
 from rtctl.compensation.measure import analyse_cut
@@ -31,8 +32,10 @@ from rtctl.compensation.models import error_fraction, geometric_series_doc_mm
 from rtctl.compensation.pathout import compensated_path
 from rtctl.compensation.planner import PlanInputs
 from rtctl.compensation.uncertainty import within_interval
+from rtctl.demo.experiment import NO_TRACKER
 from rtctl.demo.experiment_plans import PREDICTIVE, PlatePredictor, calibrate, thesis_plan
 from rtctl.demo.slotting import calibrated_coefficients, plan_inputs
+from rtctl.demo.tracker_free import RobotKit
 from rtctl.errors import RtctlError
 from rtctl.examples import thesis_cut_path
 from rtctl.path import ToolPath
@@ -44,8 +47,17 @@ DESIRED_DOC_MM = 1.0
 # The names the demo prints (rtctl.demo.experiment), and the one step past it: the spatial + angle
 # plan replanned from the cell updated with that plan's own scan.
 UPDATED = "predictive spatial + angle, updated"
-PLANS = ("none", "data-driven", "rigid", "compliant", "predictive", "predictive spatial + angle", UPDATED)
-TARGET_PLANS = frozenset((*PREDICTIVE, UPDATED))  # their "predicted" is the plan's target (~0)
+PLANS = (
+    "none",
+    "data-driven",
+    "rigid",
+    "compliant",
+    "predictive",
+    "predictive spatial + angle",
+    NO_TRACKER,
+    UPDATED,
+)
+TARGET_PLANS = frozenset((*PREDICTIVE, UPDATED, NO_TRACKER))  # their "predicted" is the plan's target (~0)
 
 
 @dataclass(frozen=True)
@@ -107,10 +119,11 @@ class Plate:
         # The raw face below the cut, which both scans see: the milled scan is registered there.
         self.raw_band_z_mm = path_raw_band_z_mm(self.nominal, self.grid.geometry, self.inputs.tool.radius_mm)
 
-    def cut(self, path: ToolPath) -> tuple[float, float, FloatArray]:
-        """(error mm, actual depth mm, milled scan) of ``path`` cut on the restored planed plate."""
+    def cut(self, path: ToolPath, tracker: bool = True) -> tuple[float, float, FloatArray]:
+        """(error mm, actual depth mm, milled scan) of ``path`` cut on the restored planed plate,
+        with the tracker loop or without it (open loop)."""
         self.cell.restore("planed")
-        self.cell.run(path)
+        self.cell.run(path, tracker=tracker)
         self.cuts += 1
         milled = self.cell.scan(f"{self.name}-milled-{self.cuts}")
         m = analyse_cut(self.planed_pts, milled, DESIRED_DOC_MM, raw_band_z_mm=self.raw_band_z_mm)
@@ -134,8 +147,11 @@ def _predict(predictor: PlatePredictor, path: ToolPath) -> tuple[float, float]:
     return p.error_mm, p.interval_mm
 
 
-def run_plate(t: float, plate: Plate, cell: CellCompliance) -> tuple[list[CutRow], dict[str, Any]]:
-    """Every plan of the protocol on one planed plate (step 3 of the module docstring)."""
+def run_plate(
+    t: float, plate: Plate, cell: CellCompliance, kit: RobotKit | None = None
+) -> tuple[list[CutRow], dict[str, Any]]:
+    """Every plan of the protocol on one planed plate (step 3 of the module docstring); with
+    ``kit``, the spatial + angle plan again without the tracker (rtctl/bench/robustness_robot.py)."""
     rows: list[CutRow] = []
     predictor = PlatePredictor(plate.inputs, plate.grid, cell, plate.planed_pts, plate.nominal)
 
@@ -171,6 +187,15 @@ def run_plate(t: float, plate: Plate, cell: CellCompliance) -> tuple[list[CutRow
             rows.append(CutRow(plan, "-", note=str(exc)))
             continue
         cut(plan, path, _programmed(DESIRED_DOC_MM + float(pp.offset_y_mm.mean()), float(pp.tilt_deg.mean())))
+    best = row_milled.get("predictive spatial + angle")
+    if kit is not None and best is not None:
+        assert plate.inputs.coefficients is not None  # the cell's own, from its slotting tests
+        plate.work.mkdir(parents=True, exist_ok=True)
+        out = plate.work / "no-tracker.path"
+        free = kit.compensate(best[0], plate.inputs, plate.inputs.coefficients, out)
+        pred, half = _predict(predictor, best[0])
+        err, _, _ = plate.cut(free, tracker=False)
+        rows.append(CutRow(NO_TRACKER, "open loop", err, pred, half, "the spatial + angle path, no tracker"))
     updated_cell = None
     own = row_milled.get("predictive spatial + angle")
     if own is not None:  # the cell updated from that plan's own scan (calibrate-cell --prior)
@@ -216,7 +241,8 @@ def run_cell(seed: int, cfg: StudyConfig) -> dict[str, Any]:
         return Plate(fast, plan_inputs(t, coefficients), work / f"{t:g}mm", cache)
 
     cal = plate(cfg.calibration_mm)
-    cal_err, _, milled = cal.cut(cal.nominal)
+    cal_err, cal_doc, milled = cal.cut(cal.nominal)
+    kit, kit_info = robot_kit(truth, seed, cal.cell, cal.nominal, cal.inputs, coefficients, cal_doc)
     cell, fit = calibrate(
         cal.inputs,
         cal.grid,
@@ -231,10 +257,11 @@ def run_cell(seed: int, cfg: StudyConfig) -> dict[str, Any]:
         "truth": truth.as_dict(),
         "coefficients": coeff_info,
         "calibration": {"thickness_mm": cfg.calibration_mm, "error_mm": cal_err, **fit.as_dict()},
+        "robot_kit": kit_info,
         "thicknesses": {},
     }
     for t in cfg.thicknesses_mm:
-        rows, info = run_plate(t, plate(t), cell)
+        rows, info = run_plate(t, plate(t), cell, kit)
         none_err = next((r.error_mm for r in rows if r.plan == "none"), None)
         out["thicknesses"][f"{t:g}"] = {"plans": [r.as_dict(none_err) for r in rows], **info}
     out["wall_s"] = time.perf_counter() - t0

@@ -658,7 +658,7 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                 say(
                     f"[{t:g} mm] the arm under this cut: deflected "
                     f"{force_info['measured_deflection_mm']} mm, the force model's "
-                    f"{force_info['model_deflection_mm']} mm: its force x {scale:.3f}"
+                    f"{force_info['model_deflection_mm']} mm: its force x {force_info['force_scale']}"
                 )
             say(
                 f"[{t:g} mm] cell fitted from this cut: vise {compliance.vise_rad_per_n_mm:.3e} "
@@ -920,7 +920,8 @@ def run_experiment(cfg: ExperimentConfig) -> list[ThicknessResult]:
         cell = load_cell(Path(first.cell["file"]))
         if cfg.robot_kit is not None and "tool_force" in first.cell:
             cfg = replace(
-                cfg, robot_kit=replace(cfg.robot_kit, force_scale=first.cell["tool_force"]["force_scale"])
+                cfg,
+                robot_kit=replace(cfg.robot_kit, force_scale=tuple(first.cell["tool_force"]["force_scale"])),
             )
     for t in thick:
         results.append(run_thickness(t, replace(cfg, cell=cell, calibration_thickness_mm=cal)))

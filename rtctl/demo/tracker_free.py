@@ -57,9 +57,9 @@ class RobotKit:
     robot: RobotModel
     config_file: Path  # the cell file: [frames] and the identified [robot] stiffness
     report: dict[str, Any]
-    # The cut's force as the calibration cut measured it, over the force model's: None until
-    # measured (:func:`measured_force_scale`); then the model's force is scaled by it.
-    force_scale: float | None = None
+    # The cut's force as the calibration cut measured it, over the force model's, per base axis:
+    # None until measured (:func:`measured_force_scale`); then the model's force is scaled by it.
+    force_scale: tuple[float, float, float] | None = None
 
     def compensate(
         self, path: ToolPath, inputs: PlanInputs, coefficients: CuttingCoefficients, out: Path
@@ -67,7 +67,7 @@ class RobotKit:
         """``path`` (base frame, the part's offsets in it) with the robot's predicted error taken
         out, for ``rtctl run`` with feedback off; written to ``out``."""
         force = tool_force_n(path.commanded_mm_deg[:, :3], PLATE_X_MM, inputs.tool, inputs.cut, coefficients)
-        force *= 1.0 if self.force_scale is None else self.force_scale
+        force *= 1.0 if self.force_scale is None else np.asarray(self.force_scale)
         top = force[np.argmax(np.linalg.norm(force, axis=1))]
         compensated, _off = robot_compensated(
             path,
@@ -167,7 +167,7 @@ def measured_force_scale(
     inputs: PlanInputs,
     coefficients: CuttingCoefficients,
     actual_doc_mm: float,
-) -> tuple[float, dict[str, Any]]:
+) -> tuple[tuple[float, float, float], dict[str, Any]]:
     """The calibration cut's force on the arm, over the force model's at the depth it cut: from the
     tracker-guided cut's recording (the last cut pass in it), as a user measures it.
 
@@ -175,9 +175,10 @@ def measured_force_scale(
     feed-forward is the robot's error there: the local model's kinematic error, and the arm's
     deflection under the cut.  In ``#RELATIVE`` mode the reply is the cycle's increment, so
     ``m_k − Σ corr`` over the pass moves with (kinematic error + deflection) alone; its change from
-    the air before the plate, less the local model's change, is the deflection.  The scale is the
-    least-squares factor on the force model's deflection (C F, C at the middle of the cut):
-    the planner's force model is fitted from slotting and may be off at the cut's small chips.
+    the air before the plate, less the local model's change, is the deflection; the force it says
+    is C⁻¹ d (C the identified compliance at the middle of the cut).  The scale, per axis, is that
+    over the force model's: the planner's force model is fitted from slotting and may be off, in
+    size and in direction, at the cut's small chips.
     """
     from rtctl.recording import load_recording
 
@@ -208,18 +209,43 @@ def measured_force_scale(
             f"{recording}: too few measured cycles in air ({air.sum()}) or in the cut ({full.sum()})"
         )
     d = h[full] - h[air].mean(axis=0)
+    mid = np.array([float(np.median(x[full])), *np.median(sp[full, 1:], axis=0)])
+    scale, info = force_scale(kit, d.mean(axis=0), mid, inputs, coefficients, actual_doc_mm)
+    return scale, info | {"cycles": int(full.sum())}
+
+
+def force_scale(
+    kit: RobotKit,
+    deflection_mm: np.ndarray,
+    where_mm: np.ndarray,
+    inputs: PlanInputs,
+    coefficients: CuttingCoefficients,
+    actual_doc_mm: float,
+) -> tuple[tuple[float, float, float], dict[str, Any]]:
+    """The force that the measured mean ``deflection_mm`` (3,) says, C⁻¹ d with the kit's
+    identified compliance at ``where_mm``, over the force model's at the depth the cut removed:
+    a factor per base axis."""
     cut = replace(inputs.cut, radial_depth_mm=actual_doc_mm)
-    mid = np.array([[float(np.median(x[full])), *np.median(sp[full, 1:], axis=0)]])
-    f_model = tool_force_n(mid, (PLATE_X_MM[0] - 1e3, PLATE_X_MM[1] + 1e3), inputs.tool, cut, coefficients)[0]
-    pose = np.array([*mid[0], *TOOL_DOWN_ABC_DEG])
+    inside = (PLATE_X_MM[0] - 1e3, PLATE_X_MM[1] + 1e3)  # the full engagement's force
+    f_model = tool_force_n(np.asarray(where_mm, float)[None, :], inside, inputs.tool, cut, coefficients)[0]
+    pose = np.array([*where_mm, *TOOL_DOWN_ABC_DEG])
     q = kit.robot.inverse_kinematics(pose, np.asarray(THESIS_HOME_Q_DEG, float))
-    predicted = kit.robot.cartesian_compliance_mm_per_N(q) @ f_model
-    scale = float(np.sum(d @ predicted) / (len(d) * predicted @ predicted))
+    compliance = kit.robot.cartesian_compliance_mm_per_N(q)
+    d = np.asarray(deflection_mm, float)
+    f_seen = np.linalg.solve(compliance, d)
+    if np.any(np.abs(f_model) < 1.0) or np.any(f_seen * f_model <= 0.0):
+        raise RtctlError(
+            f"the arm's deflection in the calibration cut, {np.round(d, 4).tolist()} mm, says a force "
+            f"of {np.round(f_seen, 1).tolist()} N on the tool, not along the force model's "
+            f"{np.round(f_model, 1).tolist()} N: is the recording that of the cut?"
+        )
+    ratio = f_seen / f_model
+    scale = (float(ratio[0]), float(ratio[1]), float(ratio[2]))
     info = {
-        "force_scale": round(scale, 3),
+        "force_scale": [round(v, 3) for v in scale],
         "model_force_n": [round(float(v), 1) for v in f_model],
-        "measured_deflection_mm": [round(float(v), 4) for v in d.mean(axis=0)],
-        "model_deflection_mm": [round(float(v), 4) for v in predicted],
-        "cycles": int(full.sum()),
+        "measured_force_n": [round(float(v), 1) for v in f_seen],
+        "measured_deflection_mm": [round(float(v), 4) for v in d],
+        "model_deflection_mm": [round(float(v), 4) for v in compliance @ f_model],
     }
     return scale, info

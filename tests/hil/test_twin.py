@@ -81,7 +81,7 @@ def twin(tmp_path_factory: pytest.TempPathFactory) -> dict[float, ThicknessResul
             one = replace(cfg, thicknesses_mm=(t,), open_loop_pass=False)  # the demo test has it
             if t != CALIBRATION_MM:
                 first = out[CALIBRATION_MM].cell  # the cell and the arm's load: from its one cut
-                scale = first["tool_force"]["force_scale"]
+                scale = tuple(first["tool_force"]["force_scale"])
                 one = replace(
                     one, cell=load_cell(Path(first["file"])), robot_kit=replace(kit, force_scale=scale)
                 )

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from rtctl.bench.robustness import JSON_NAME, run_study, summarize, write_json
-from rtctl.bench.robustness_cell import PLANS, StudyConfig
+from rtctl.bench.robustness_cell import NO_TRACKER, PLANS, StudyConfig
 from rtctl.bench.robustness_report import write_html
 from rtctl.plan_cache import default_cache_dir
 
@@ -34,13 +34,21 @@ def test_one_cell_runs_every_plan_of_the_protocol(study: tuple[StudyConfig, list
     _, cells = study
     (cell,) = cells
     plans = [p["plan"] for p in cell["thicknesses"]["5"]["plans"]]
-    assert plans == list(PLANS)  # all seven, in the protocol's order
+    assert plans == list(PLANS)  # all eight, in the protocol's order
     none = cell["thicknesses"]["5"]["plans"][0]
     assert 0.05 < none["error_mm"] < 0.5  # the wall bends away: it is left thick (thesis table 3.1: 0.17)
     assert cell["truth"]["seed"] == 3  # the drawn truth is reported, for the report
     for p in cell["thicknesses"]["5"]["plans"]:
         if p["error_mm"] is not None:
             assert p["interval_mm"] is not None and p["interval_mm"] > 0  # stated before the cut
+    # Without the tracker (the robot's error planned out from a local calibration, the arm's
+    # identified stiffness and the calibration cut's force), near the tracker-guided cut: the
+    # robot's own error is ~1 mm and the arm's deflection ~0.3 mm.  This cell's 5 mm plate is
+    # 0.03 mm from it; the goal (0.02 mm) is held over drawn cells by `rtctl bench robustness`.
+    errors = {p["plan"]: p["error_mm"] for p in cell["thicknesses"]["5"]["plans"]}
+    assert abs(errors[NO_TRACKER] - errors["predictive spatial + angle"]) <= 0.05, errors
+    assert cell["robot_kit"]["held_out_rms_mm"] < 0.05
+    assert all(0.2 < k < 2.0 for k in cell["robot_kit"]["force_scale"])  # measured, not the model's
 
 
 def test_the_json_and_html_are_written_and_say_what_the_summary_says(
@@ -52,6 +60,8 @@ def test_the_json_and_html_are_written_and_say_what_the_summary_says(
     back = json.loads((tmp_path / JSON_NAME).read_text())
     s = back["summary"]["predictive spatial + angle"]["5"]
     assert set(s) >= {"median_improvement_pct", "p10_improvement_pct", "coverage"}
+    beside = back["summary"][NO_TRACKER]["5"]
+    assert beside["median_abs_diff_from_guided_mm"] == beside["max_abs_diff_from_guided_mm"] > 0  # one cell
     page = write_html(back, tmp_path / "robustness.html").read_text()
     assert "predictive spatial + angle" in page and "data:image/png;base64," in page
 

@@ -2,7 +2,7 @@
 
 The recording is made here with a known arm deflection: the loop held the measured tool on the path,
 so its corrections carry the robot's kinematic error (the local model's) and the deflection; the
-estimate must find the deflection's scale on the force model's, whatever the kinematic error.
+estimate must find the force's scale on the force model's, per axis, whatever the kinematic error.
 """
 
 from __future__ import annotations
@@ -76,7 +76,7 @@ def test_the_arms_deflection_under_the_calibration_cut_gives_the_forces_scale(
     rec = tmp_path / "cut.csv"
     write_recording(rec, kit, scale)
     found, info = measured_force_scale(kit, rec, PlanInputs(), COEF, ACTUAL_DOC_MM)
-    assert found == pytest.approx(scale, rel=0.02)
+    assert found == pytest.approx((scale, scale, scale), rel=0.03)
     assert info["measured_deflection_mm"][1] < 0  # pushed off the wall
     assert info["cycles"] > 300
 

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from rtctl.examples import thesis_cut_path
+from rtctl.path import ToolPath
 from rtctl.sim.fastcell import STEP_MM, FastCell, LoopResidual, robot_compliance_mm_n
 from rtctl.sim.forcelaw import MeanForceTable
 from rtctl.sim.part import PartModel, PartSpec, straight_pass
@@ -180,3 +181,33 @@ def test_a_cut_is_bounded_in_steps_and_scans_honestly() -> None:
     assert 0.5 < above[1] - above[0] < 1.15  # stock + the cut's depth, less what the wall gave
     with pytest.raises(Exception, match="no snapshot"):
         fc.restore("planed")
+
+
+def test_without_the_tracker_the_cut_carries_the_robots_error_and_the_arms_deflection() -> None:
+    # Open loop (a cut without the tracker) the tool is where the twin's robot puts it: off by its
+    # kinematic error at the cut and by the arm's whole deflection under the force, which the
+    # loop otherwise takes out.  Told a path moved by the opposite of both, it cuts the face the
+    # tracker-guided cut does.
+    def face(path: ToolPath, tracker: bool) -> tuple[FastCell, float]:
+        fc = cell(truth(), loop=True)
+        fc.reset()
+        fc.planing_pass()
+        fc.snapshot("planed")
+        fc.run(path, tracker=tracker)
+        band = fc.part.rows_z_mm >= 812.0
+        cols = (fc.part.cols_x_mm > 1510.0) & (fc.part.cols_x_mm < 1540.0)
+        return fc, float(fc.part.snapshot()[cols][:, band].mean())
+
+    nominal = thesis_cut_path(1.0)
+    guided, e_guided = face(nominal, True)
+    seen = guided.arm_deflection_seen_mm((1510.0, 1540.0), np.random.default_rng(0))
+    assert guided.open_loop is not None
+    kin, _ = guided.open_loop.at(np.array([[1525.0, nominal.points_mm_deg[0, 1], 810.0, 0.0, 0.0, 180.0]]))
+    assert -1.0 < seen[1] < -0.1  # the arm pushed off the wall, ~0.3 mm
+    shift = kin[0] + seen
+    assert abs(shift[1]) > 0.1  # the robot's error at the cut is not small
+    _, e_plain = face(nominal, False)
+    assert abs(e_plain - e_guided) > 0.1  # open loop, uncompensated: the face is far off
+    moved = ToolPath(nominal.points_mm_deg, nominal.feed_mm_min, np.array([*(-shift), 0.0, 0.0, 0.0]))
+    _, e_moved = face(moved, False)
+    assert e_moved == pytest.approx(e_guided, abs=0.02)
