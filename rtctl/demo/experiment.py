@@ -708,6 +708,9 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                 else f"offset {off[0]:+.3f} mm",
                 path=ppath,
             )
+        # The robot's figures over the tracker-guided cuts: the cut without the tracker below
+        # takes another daemon, and the robot's RSI times out while they change over.
+        robot = cell.request("stats")
         if NO_TRACKER in want:
             # The best plan's path, and the robot's predicted error on top, streamed open loop by a
             # daemon without a tracker (feedback off: rtctl run --dry-run).
@@ -745,7 +748,6 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                 st = predictor.predict(paths[c.strategy])
                 c.predicted_error_mm, c.predicted_tilt_deg = st.error_mm, st.tilt_deg
                 c.predicted_interval_mm = st.interval_mm
-        robot = cell.request("stats")
         part = s.part("state")
         s.daemon.stop()
         open_loop = None
