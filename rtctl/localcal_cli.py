@@ -28,6 +28,8 @@ import numpy as np
 
 from rtctl.calibration import PairsData, read_pairs_csv
 from rtctl.calibration_capture import append_row, existing_rows, row_values
+from rtctl.compensation.planner import PlanInputs
+from rtctl.compensation.robotplan import RobotKit, measured_force_scale
 from rtctl.errors import CalibrationError
 from rtctl.geometry import invert, pose_to_matrix, quat_wxyz_to_rot
 from rtctl.path import ToolPath, load_path, save_path
@@ -44,7 +46,7 @@ from rtctl.robot.localcal import (
     plan_poses,
     robot_compensated,
 )
-from rtctl.robot.model import THESIS_HOME_Q_DEG
+from rtctl.robot.model import THESIS_HOME_Q_DEG, RobotModel
 
 PLAN_FORMAT = "rtctl-local-plan/1"
 AT_POSE_MM = 1.0  # a captured pose this far from the plan's: the robot runs another program
@@ -53,9 +55,11 @@ AT_POSE_MM = 1.0  # a captured pose this far from the plan's: the robot runs ano
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``rtctl calibrate local`` (with the frame calibration's own)."""
     parser.add_argument(
-        "step", nargs="?", choices=("plan", "capture", "fit", "apply"), help="local: the step"
+        "step", nargs="?", choices=("plan", "capture", "fit", "force", "apply"), help="local: the step"
     )
-    parser.add_argument("file", nargs="?", help="apply: the path file to compensate")
+    parser.add_argument(
+        "file", nargs="?", help="apply: the path file to compensate; force: the calibration cut's recording"
+    )
     parser.add_argument("--path", help="plan: the path to calibrate around (rtctl-path/1, base frame)")
     parser.add_argument("--poses", type=int, default=30, help="plan: how many poses (default 30)")
     parser.add_argument(
@@ -79,6 +83,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "the config's [robot] stiffness (rtctl calibrate stiffness), is taken out too",
     )
     parser.add_argument(
+        "--cut-force",
+        action="store_true",
+        help="apply: the arm's deflection under the planner's force along the path (the thesis "
+        "cut's conditions: 1 mm radial, 35 mm axial, 82 mm/min at 1000 rpm, the feed along +X), "
+        "with --coefficients, --plate-x-mm, --config and the measured --force-scale",
+    )
+    parser.add_argument(
+        "--coefficients", type=Path, metavar="FILE", help="force, apply: the cell's (rtctl plan calibrate)"
+    )
+    parser.add_argument(
+        "--plate-x-mm", type=float, nargs=2, metavar=("X0", "X1"), help="force, apply: the plate's ends"
+    )
+    parser.add_argument(
+        "--removed-mm", type=float, help="force: the radial depth the calibration cut removed (its scan)"
+    )
+    parser.add_argument(
+        "--force-scale",
+        type=float,
+        nargs=3,
+        metavar=("SX", "SY", "SZ"),
+        help="apply: the cut's force over the force model's, per axis, as `force` measured it",
+    )
+    parser.add_argument(
         "--pose-timeout-s",
         type=float,
         default=60.0,
@@ -87,9 +114,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    steps = {"plan": _plan, "capture": _capture, "fit": _fit, "apply": _apply}
+    steps = {"plan": _plan, "capture": _capture, "fit": _fit, "force": _force, "apply": _apply}
     if args.step is None:
-        raise CalibrationError("rtctl calibrate local needs a step: plan, capture, fit or apply")
+        raise CalibrationError("rtctl calibrate local needs a step: plan, capture, fit, force or apply")
     return steps[args.step](args)
 
 
@@ -268,19 +295,68 @@ def _fit(args: argparse.Namespace) -> int:
 # ----- apply -----
 
 
+def _kit(args: argparse.Namespace, scale: tuple[float, float, float] | None = None) -> RobotKit:
+    """The local model and the config's robot model with its stiffness, for the cut's force."""
+    _need(args, "local", "config", "coefficients", "plate_x_mm")
+    return RobotKit(args.local, load_local(args.local), _robot(args, "--cut-force"), args.config, {}, scale)
+
+
+def _force(args: argparse.Namespace) -> int:
+    from rtctl.compensation.coefficients import load_coefficients
+
+    _need(args, "file", "removed_mm")
+    kit = _kit(args)
+    scale, info = measured_force_scale(
+        kit,
+        Path(args.file),
+        PlanInputs(),
+        load_coefficients(args.coefficients),
+        args.removed_mm,
+        tuple(args.plate_x_mm),
+    )
+    print(
+        f"{args.file}: the arm deflected {info['measured_deflection_mm']} mm over {info['cycles']} "
+        f"cycles of the cut: {info['measured_force_n']} N on the tool; the force model's at "
+        f"{args.removed_mm:g} mm, {info['model_force_n']} N"
+    )
+    print("apply it with: --force-scale " + " ".join(f"{v:.3f}" for v in scale))
+    return 0
+
+
 def _apply(args: argparse.Namespace) -> int:
+    from rtctl.compensation.coefficients import load_coefficients
+
     _need(args, "file", "local", "out")
+    if args.cut_force and args.force_n is not None:
+        raise CalibrationError("--cut-force or --force-n, not both: each is the cut's force")
     path = _base_path(args.file)
     model: LocalModel = load_local(args.local)
-    out, offsets = robot_compensated(
-        path,
-        model,
-        str(args.local),
-        deflection_mm=None if args.force_n is None else _deflection(args),
-        force_note=None if args.force_n is None else [float(v) for v in args.force_n],
-        allow_extrapolation=args.allow_extrapolation,
-        out_name=str(args.out),
-    )
+    if args.cut_force:
+        scale = None if args.force_scale is None else tuple(args.force_scale)
+        if scale is None:
+            print(
+                "rtctl: warning: no --force-scale: the force model's own force, not the one the "
+                "calibration cut measured (rtctl calibrate local force)",
+                file=sys.stderr,
+            )
+        out, offsets = _kit(args, scale).compensate(
+            path,
+            PlanInputs(),
+            load_coefficients(args.coefficients),
+            plate_x_mm=tuple(args.plate_x_mm),
+            allow_extrapolation=args.allow_extrapolation,
+            out_name=str(args.out),
+        )
+    else:
+        out, offsets = robot_compensated(
+            path,
+            model,
+            str(args.local),
+            deflection_mm=None if args.force_n is None else _deflection(args),
+            force_note=None if args.force_n is None else [float(v) for v in args.force_n],
+            allow_extrapolation=args.allow_extrapolation,
+            out_name=str(args.out),
+        )
     outside_mm = model.box.outside_mm(path.commanded_mm_deg[:, :3])
     n_outside = int(np.sum(outside_mm > INSIDE_TOLERANCE_MM))
     if n_outside:
@@ -298,23 +374,29 @@ def _apply(args: argparse.Namespace) -> int:
     return 0
 
 
-def _deflection(args: argparse.Namespace) -> Callable[[np.ndarray], np.ndarray]:
-    """The arm's deflection under ``--force-n`` at poses (N, 6), with the config's robot model."""
+def _robot(args: argparse.Namespace, option: str) -> RobotModel:
+    """The config's robot model, with its stiffness (identified, or warned that it is not)."""
     from rtctl.runtime.config import load_config
     from rtctl.runtime.robotsetup import robot_model
 
     if args.config is None:
-        raise CalibrationError("--force-n needs --config: the arm's stiffness is the config's [robot]")
+        raise CalibrationError(f"{option} needs --config: the arm's stiffness is the config's [robot]")
     cfg = load_config(args.config)
     robot = robot_model(cfg.robot)
     if robot is None or robot.joint_stiffness_Nm_per_rad is None:
-        raise CalibrationError("--force-n needs a robot model with joint stiffness", field="robot.model")
+        raise CalibrationError(f"{option} needs a robot model with joint stiffness", field="robot.model")
     if not cfg.robot.joint_stiffness_nm_per_rad:
         print(
             "rtctl: warning: [robot] joint_stiffness_nm_per_rad is the model's default, not identified "
             "(rtctl calibrate stiffness): the deflection taken out is the model's",
             file=sys.stderr,
         )
+    return robot
+
+
+def _deflection(args: argparse.Namespace) -> Callable[[np.ndarray], np.ndarray]:
+    """The arm's deflection under ``--force-n`` at poses (N, 6), with the config's robot model."""
+    robot = _robot(args, "--force-n")
     force = np.asarray(args.force_n, float)
     if not np.all(np.isfinite(force)):
         raise CalibrationError("the force must be finite", field="force_n", value=args.force_n)

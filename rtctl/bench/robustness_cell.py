@@ -31,11 +31,11 @@ from rtctl.compensation.measure import analyse_cut
 from rtctl.compensation.models import error_fraction, geometric_series_doc_mm
 from rtctl.compensation.pathout import compensated_path
 from rtctl.compensation.planner import PlanInputs
+from rtctl.compensation.robotplan import RobotKit
 from rtctl.compensation.uncertainty import within_interval
 from rtctl.demo.experiment import NO_TRACKER
 from rtctl.demo.experiment_plans import PREDICTIVE, PlatePredictor, calibrate, thesis_plan
 from rtctl.demo.slotting import calibrated_coefficients, plan_inputs
-from rtctl.demo.tracker_free import RobotKit
 from rtctl.errors import RtctlError
 from rtctl.examples import thesis_cut_path
 from rtctl.path import ToolPath
@@ -190,9 +190,7 @@ def run_plate(
     best = row_milled.get("predictive spatial + angle")
     if kit is not None and best is not None:
         assert plate.inputs.coefficients is not None  # the cell's own, from its slotting tests
-        plate.work.mkdir(parents=True, exist_ok=True)
-        out = plate.work / "no-tracker.path"
-        free = kit.compensate(best[0], plate.inputs, plate.inputs.coefficients, out)
+        free, _off = kit.compensate(best[0], plate.inputs, plate.inputs.coefficients)
         pred, half = _predict(predictor, best[0])
         err, _, _ = plate.cut(free, tracker=False)
         rows.append(CutRow(NO_TRACKER, "open loop", err, pred, half, "the spatial + angle path, no tracker"))

@@ -25,7 +25,8 @@ import numpy as np
 
 from rtctl.compensation.materials import CuttingCoefficients
 from rtctl.compensation.planner import PlanInputs
-from rtctl.demo.tracker_free import POSES, RobotKit, force_scale
+from rtctl.compensation.robotplan import RobotKit, force_scale
+from rtctl.demo.tracker_free import POSES
 from rtctl.examples import PLATE_X_MM
 from rtctl.path import ToolPath
 from rtctl.robot.localcal import DEFAULT_MARGIN_MM, fit_local, plan_poses

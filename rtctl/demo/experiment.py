@@ -36,10 +36,11 @@ from rtctl.compensation.measure import analyse_cut, load_point_cloud
 from rtctl.compensation.models import error_fraction, geometric_series_doc_mm
 from rtctl.compensation.pathout import compensated_path
 from rtctl.compensation.planner import PlanInputs
+from rtctl.compensation.robotplan import RobotKit, measured_force_scale
 from rtctl.compensation.tooling import CutConditions
 from rtctl.compensation.uncertainty import within_interval
 from rtctl.demo.experiment_plans import PREDICTIVE, PlatePredictor, calibrate, thesis_plan
-from rtctl.demo.tracker_free import RobotKit, calibrate_robot, measured_force_scale
+from rtctl.demo.tracker_free import calibrate_robot
 from rtctl.errors import RtctlError
 from rtctl.examples import PLATE_X_MM, TIP_Z_MM, TOOL_DOWN_ABC_DEG, thesis_cut_path
 from rtctl.path import ToolPath, save_path
@@ -720,9 +721,11 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                 cut(NO_TRACKER, None, note=str(exc))
             else:
                 assert cfg.robot_kit is not None  # run_experiment calibrates it
-                planned = cfg.robot_kit.compensate(
-                    best, inputs, inputs.cutting_coefficients(), work / "no-tracker.path"
+                planned_file = work / "no-tracker.path"
+                planned, _off = cfg.robot_kit.compensate(
+                    best, inputs, inputs.cutting_coefficients(), out_name=str(planned_file)
                 )
+                save_path(planned, planned_file)
                 s.daemon.stop()
                 open_cfg = merge_config({"control": {"feedback": False}}, daemon_cfg)
                 s.daemon = _start(
