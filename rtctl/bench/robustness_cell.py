@@ -54,8 +54,8 @@ PLANS = (
     "compliant",
     "predictive",
     "predictive spatial + angle",
-    NO_TRACKER,
     UPDATED,
+    NO_TRACKER,
 )
 TARGET_PLANS = frozenset((*PREDICTIVE, UPDATED, NO_TRACKER))  # their "predicted" is the plan's target (~0)
 
@@ -187,13 +187,6 @@ def run_plate(
             rows.append(CutRow(plan, "-", note=str(exc)))
             continue
         cut(plan, path, _programmed(DESIRED_DOC_MM + float(pp.offset_y_mm.mean()), float(pp.tilt_deg.mean())))
-    best = row_milled.get("predictive spatial + angle")
-    if kit is not None and best is not None:
-        assert plate.inputs.coefficients is not None  # the cell's own, from its slotting tests
-        free, _off = kit.compensate(best[0], plate.inputs, plate.inputs.coefficients)
-        pred, half = _predict(predictor, best[0])
-        err, _, _ = plate.cut(free, tracker=False)
-        rows.append(CutRow(NO_TRACKER, "open loop", err, pred, half, "the spatial + angle path, no tracker"))
     updated_cell = None
     own = row_milled.get("predictive spatial + angle")
     if own is not None:  # the cell updated from that plan's own scan (calibrate-cell --prior)
@@ -219,6 +212,14 @@ def run_plate(
             )
         except RtctlError as exc:
             rows.append(CutRow(UPDATED, "-", note=str(exc)))
+    # Last, so the cuts before it (and their scanner and cut-to-cut draws) are as without it.
+    best = row_milled.get("predictive spatial + angle")
+    if kit is not None and best is not None:
+        assert plate.inputs.coefficients is not None  # the cell's own, from its slotting tests
+        free, _off = kit.compensate(best[0], plate.inputs, plate.inputs.coefficients)
+        pred, half = _predict(predictor, best[0])
+        err, _, _ = plate.cut(free, tracker=False)
+        rows.append(CutRow(NO_TRACKER, "open loop", err, pred, half, "the spatial + angle path, no tracker"))
     info = {"data_driven_eps": eps, "recipe_notes": list(r.notes), "cuts": plate.cuts}
     if updated_cell is not None:
         info["updated_cell"] = updated_cell.as_dict()

@@ -23,8 +23,8 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from rtctl.compensation.robotplan import RobotKit
 from rtctl.errors import RtctlError
@@ -63,7 +63,7 @@ def _figure(text: str, after: str) -> float:
 
 
 def calibrate_robot(
-    work: Path, cell_seed: int, desired_doc_mm: float, say: Any, timeout_cycles: int | None = None
+    work: Path, cell_seed: int, desired_doc_mm: float, say: Callable[[str], None]
 ) -> RobotKit:
     """Steps 1-4 of the module docstring, in ``work``; what they measured."""
     from rtctl.rsi_config import parse_ethernet_config
@@ -82,9 +82,8 @@ def calibrate_robot(
     rsi_port = free_port(kind=2)
     pairs = work / "pairs.csv"
     pairs.unlink(missing_ok=True)  # a capture goes on from an existing file's rows: start afresh
-    extra = ("--timeout-cycles", str(timeout_cycles)) if timeout_cycles else ()
     cell_args = ("--cell-seed", str(cell_seed), "--rsi-config", str(RSI_XML), "--ptp-s", f"{PTP_S:g}")
-    with CellProcess(work, rsi_port, *extra, *cell_args, "--capture-poses", *poses, max_seconds=600) as cell:
+    with CellProcess(work, rsi_port, *cell_args, "--capture-poses", *poses, max_seconds=600) as cell:
         daemon_cfg = {"rsi": {"with_stop": True, "sentype": xml.sentype}}
         with DaemonProcess(work, rsi_port, cell.tracker_port, config=daemon_cfg, name="capture") as daemon:
             _rtctl("calibrate", "local", "capture", "--plan", str(plan), "--out", str(pairs),
