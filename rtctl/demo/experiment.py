@@ -77,7 +77,7 @@ METHOD = {
     "compliant + angle": "thesis ch. 4",
     "predictive": "past the thesis",
     "predictive spatial + angle": "past the thesis",
-    NO_TRACKER: "past the thesis (§5.3: no tracker)",
+    NO_TRACKER: "past the thesis",  # §5.3: the offline model without the tracker
 }
 CYCLE_S = 0.004
 # The cell the demo cuts unless told otherwise (--cell-seed): a fixed draw, so two runs cut the

@@ -75,7 +75,8 @@ def write_plots(results: list[ThicknessResult], out: Path) -> list[Path]:
             if c.tracking_trace_mm:
                 tr = np.array(c.tracking_trace_mm)
                 # A cut without the tracker has no tracker figure: its trace is the twin's truth.
-                label = c.strategy + (" (twin's true tool)" if c.strategy == NO_TRACKER else "")
+                truth = c.strategy == NO_TRACKER
+                label = c.strategy + (" (twin's true tool, over the plate)" if truth else "")
                 ax.plot(np.linspace(0, 100, tr.size), tr, lw=0.8, label=label)
         if r.open_loop_tracking_mm:
             ax.axhline(
