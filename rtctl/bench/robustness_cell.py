@@ -8,7 +8,8 @@ twin (``rtctl.sim.cells``) in the fast physics mode (``rtctl.sim.fastcell``):
 3. at each of 5, 4 and 3 mm, on the planed plate (restored before every cut, as the thesis planed
    before every test): none; data-driven (from that plate's own uncompensated cut, thesis ch. 3);
    the thesis recipe's rigid and compliant plans; predictive static; predictive spatial + angle;
-   then the cell updated from the spatial + angle cut's own scan, and that plan cut again.
+   then the cell updated from the spatial + angle cut's own scan, and that plan cut again; last,
+   the spatial + angle path without the tracker (rtctl/bench/robustness_robot.py).
 
 The planner sees only the CSV, the scans and the paths, never the drawn truth, which is returned
 beside the figures for the report.  Every cut except the calibration cut is out of sample: its
