@@ -100,6 +100,7 @@ def rtctl(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.slow  # two CLI runs, ~3 s
 def test_the_commands_measure_the_force_and_plan_the_arms_deflection_along_the_path(
     kit: RobotKit, tmp_path: Path
 ) -> None:
@@ -152,6 +153,7 @@ def test_the_commands_measure_the_force_and_plan_the_arms_deflection_along_the_p
     )
 
 
+@pytest.mark.slow  # two CLI runs, ~3 s
 def test_the_cut_force_needs_its_coefficients_and_plate_and_not_a_second_force(
     kit: RobotKit, tmp_path: Path
 ) -> None:

@@ -183,6 +183,7 @@ def test_a_cut_is_bounded_in_steps_and_scans_honestly() -> None:
         fc.restore("planed")
 
 
+@pytest.mark.slow  # three cuts and the twin's robot model, ~2.5 s
 def test_without_the_tracker_the_cut_carries_the_robots_error_and_the_arms_deflection() -> None:
     # Open loop (a cut without the tracker) the tool is where the twin's robot puts it: off by its
     # kinematic error at the cut and by the arm's whole deflection under the force, which the
