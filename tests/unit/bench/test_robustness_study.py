@@ -44,7 +44,8 @@ def test_one_cell_runs_every_plan_of_the_protocol(study: tuple[StudyConfig, list
     # Without the tracker (the robot's error planned out from a local calibration, the arm's
     # identified stiffness and the calibration cut's force), near the tracker-guided cut: the
     # robot's own error is ~1 mm and the arm's deflection ~0.3 mm.  This cell's 5 mm plate is
-    # 0.03 mm from it; the goal (0.02 mm) is held over drawn cells by `rtctl bench robustness`.
+    # 0.014 mm from it; the goal (0.02 mm) is measured over drawn cells by `rtctl bench robustness`
+    # (its P90 is 0.018-0.023 mm, its worst cells 0.026-0.046 mm: a bound of 0.02 here could fail).
     errors = {p["plan"]: p["error_mm"] for p in cell["thicknesses"]["5"]["plans"]}
     assert abs(errors[NO_TRACKER] - errors["predictive spatial + angle"]) <= 0.05, errors
     assert cell["robot_kit"]["held_out_rms_mm"] < 0.05
