@@ -143,21 +143,28 @@ def summarize(cells: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, Any]
 
 def _beside_guided(cells: list[dict[str, Any]], t: str) -> dict[str, Any]:
     """The cut without the tracker against the same plan tracker-guided, cell by cell (issue 31's
-    goal: within 0.02 mm): the median and the 90th percentile of |difference|, and the worst."""
-    diff = []
+    goal: within 0.02 mm): the median and the 90th percentile of |difference|, and the worst; and
+    the same of two tracker-guided cuts of that path (the floor the cells' cut-to-cut variability
+    and scans set)."""
+    diff, again = [], []
     for c in cells:
-        plans = {p["plan"]: p["error_mm"] for p in c["thicknesses"].get(t, {}).get("plans", [])}
+        plate = c["thicknesses"].get(t, {})
+        plans = {p["plan"]: p["error_mm"] for p in plate.get("plans", [])}
         free, guided = plans.get(NO_TRACKER), plans.get("predictive spatial + angle")
         if free is not None and guided is not None:
             diff.append(abs(free - guided))
-    if not diff:
-        return {}
-    d = np.array(diff)
-    return {
-        "median_abs_diff_from_guided_mm": float(np.median(d)),
-        "p90_abs_diff_from_guided_mm": float(np.percentile(d, 90)),
-        "max_abs_diff_from_guided_mm": float(d.max()),
-    }
+        if plate.get("guided_again_error_mm") is not None and guided is not None:
+            again.append(abs(plate["guided_again_error_mm"] - guided))
+    out: dict[str, Any] = {}
+    for name, v in (("diff_from_guided_mm", diff), ("diff_guided_again_mm", again)):
+        if v:  # the second: the baseline, two tracker-guided cuts of the same path
+            d = np.array(v)
+            out |= {
+                f"median_abs_{name}": float(np.median(d)),
+                f"p90_abs_{name}": float(np.percentile(d, 90)),
+                f"max_abs_{name}": float(d.max()),
+            }
+    return out
 
 
 def write_json(file: Path, doc: dict[str, Any]) -> None:

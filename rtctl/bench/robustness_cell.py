@@ -221,7 +221,11 @@ def run_plate(
         pred, half = _predict(predictor, best[0])
         err, _, _ = plate.cut(free, tracker=False)
         rows.append(CutRow(NO_TRACKER, "open loop", err, pred, half, "the spatial + angle path, no tracker"))
-    info = {"data_driven_eps": eps, "recipe_notes": list(r.notes), "cuts": plate.cuts}
+    info: dict[str, Any] = {"data_driven_eps": eps, "recipe_notes": list(r.notes), "cuts": plate.cuts}
+    if kit is not None and best is not None:
+        # The baseline of that cut's distance from the tracker-guided one: the same path cut again
+        # with the tracker, its own cut-to-cut variability and scan.
+        info["guided_again_error_mm"] = plate.cut(best[0])[0]
     if updated_cell is not None:
         info["updated_cell"] = updated_cell.as_dict()
     return rows, info

@@ -63,6 +63,7 @@ def test_the_json_and_html_are_written_and_say_what_the_summary_says(
     assert set(s) >= {"median_improvement_pct", "p10_improvement_pct", "coverage"}
     beside = back["summary"][NO_TRACKER]["5"]
     assert beside["median_abs_diff_from_guided_mm"] == beside["max_abs_diff_from_guided_mm"] > 0  # one cell
+    assert beside["max_abs_diff_guided_again_mm"] >= 0.0  # the baseline: the guided path cut again
     page = write_html(back, tmp_path / "robustness.html").read_text()
     assert "predictive spatial + angle" in page and "data:image/png;base64," in page
 
