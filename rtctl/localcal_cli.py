@@ -295,17 +295,17 @@ def _fit(args: argparse.Namespace) -> int:
 # ----- apply -----
 
 
-def _kit(args: argparse.Namespace, scale: tuple[float, float, float] | None = None) -> RobotKit:
+def _kit(args: argparse.Namespace, option: str, scale: tuple[float, float, float] | None = None) -> RobotKit:
     """The local model and the config's robot model with its stiffness, for the cut's force."""
     _need(args, "local", "config", "coefficients", "plate_x_mm")
-    return RobotKit(args.local, load_local(args.local), _robot(args, "--cut-force"), args.config, {}, scale)
+    return RobotKit(args.local, load_local(args.local), _robot(args, option), args.config, {}, scale)
 
 
 def _force(args: argparse.Namespace) -> int:
     from rtctl.compensation.coefficients import load_coefficients
 
     _need(args, "file", "removed_mm")
-    kit = _kit(args)
+    kit = _kit(args, "calibrate local force")
     scale, info = measured_force_scale(
         kit,
         Path(args.file),
@@ -339,7 +339,7 @@ def _apply(args: argparse.Namespace) -> int:
                 "calibration cut measured (rtctl calibrate local force)",
                 file=sys.stderr,
             )
-        out, offsets = _kit(args, scale).compensate(
+        out, offsets = _kit(args, "--cut-force", scale).compensate(
             path,
             PlanInputs(),
             load_coefficients(args.coefficients),
@@ -396,8 +396,4 @@ def _robot(args: argparse.Namespace, option: str) -> RobotModel:
 
 def _deflection(args: argparse.Namespace) -> Callable[[np.ndarray], np.ndarray]:
     """The arm's deflection under ``--force-n`` at poses (N, 6), with the config's robot model."""
-    robot = _robot(args, "--force-n")
-    force = np.asarray(args.force_n, float)
-    if not np.all(np.isfinite(force)):
-        raise CalibrationError("the force must be finite", field="force_n", value=args.force_n)
-    return arm_deflection(robot, force)
+    return arm_deflection(_robot(args, "--force-n"), args.force_n)

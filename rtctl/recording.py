@@ -137,6 +137,15 @@ def read_header(f: TextIO, source: str) -> tuple[str, ...]:
     return parse_header([line.rstrip("\n") for line in first], source)
 
 
+def cut_stretches(cols: dict[str, np.ndarray]) -> list[tuple[int, int]]:
+    """(start, end) rows of each stretch of a loaded recording that ran a path's cut phase.
+    Running only: once the path is done (or held) the phase still reads "cut" but no setpoint is
+    tracked."""
+    cut = (cols["phase"] == "cut") & (cols["state"] == "running")
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], cut.astype(int), [0]])))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
 def load_recording(file: Path | str) -> dict[str, np.ndarray]:
     """Columns of a recording as arrays (numbers as float, state/phase as str).
 

@@ -248,9 +248,7 @@ class FastCell:
         force_tool = np.zeros(3)
         dt_s = CYCLE_S * cycles
         if not tracker:
-            if self.open_loop is None:
-                self.open_loop = OpenLoopRobot(self.truth)
-            kin_pts, comp_pts = self.open_loop.at(poses)  # at the path's points; smooth between
+            kin_pts, comp_pts = self._open_loop().at(poses)  # at the path's points; smooth between
             kin = np.stack([np.interp(at, s_mm, kin_pts[:, j]) for j in range(3)], axis=1)
             comp = np.stack([np.interp(at, s_mm, comp_pts[:, j // 3, j % 3]) for j in range(9)], axis=1)
         forces = np.empty((len(pose), 3))
@@ -269,17 +267,22 @@ class FastCell:
             self.steps += 1
         self.last_cut = (pose, forces)
 
+    def _open_loop(self) -> OpenLoopRobot:
+        """The twin's robot without the tracker, made on first use (the model world: ~1 s)."""
+        if self.open_loop is None:
+            self.open_loop = OpenLoopRobot(self.truth)
+        return self.open_loop
+
     def arm_deflection_seen_mm(self, x_mm: tuple[float, float], rng: np.random.Generator) -> FloatArray:
         """What the tracker loop took out of the arm's deflection over ``x_mm`` of the last cut: the
         mean force there on the arm's true compliance, with the tracker's noise over those cycles
         (what rtctl/demo/tracker_free.py reads from a recording in the real-time cell)."""
         pose, forces = self.last_cut
         inside = (pose[:, 0] > x_mm[0]) & (pose[:, 0] < x_mm[1])
-        if self.open_loop is None:
-            self.open_loop = OpenLoopRobot(self.truth)
-        _kin, comp = self.open_loop.at(pose[inside][len(pose[inside]) // 2][None, :])
+        robot = self._open_loop()
+        _kin, comp = robot.at(pose[inside][len(pose[inside]) // 2][None, :])
         n = max(1, int(inside.sum()))
-        noise = rng.normal(0.0, self.open_loop.tracker_sd_mm / math.sqrt(n), 3)
+        noise = rng.normal(0.0, robot.tracker_sd_mm / math.sqrt(n), 3)
         return np.asarray(comp[0] @ forces[inside].mean(axis=0) + noise, float)
 
     # ----- measuring -----

@@ -9,7 +9,7 @@ As rtctl/demo/tracker_free.py measures it in the real-time cell, with the produc
 2. the arm's stiffness: ``rtctl sim load-cell``'s measurement of the drawn arm, ``fit_stiffness``
    with the KR500 figures as the prior;
 3. the cut's force on the arm: what the tracker loop took out of the arm's deflection in the 6 mm
-   calibration cut, on the force model's (:func:`~rtctl.demo.tracker_free.force_scale`).
+   calibration cut, on the force model's (:func:`~rtctl.compensation.robotplan.force_scale`).
 
 Then each plate's best plan is cut again open loop (``FastCell.run(tracker=False)``) with the
 robot's predicted error planned into its path (``RobotKit.compensate``).
@@ -18,6 +18,7 @@ robot's predicted error planned into its path (``RobotKit.compensate``).
 from __future__ import annotations
 
 import zlib
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,7 @@ import numpy as np
 from rtctl.compensation.materials import CuttingCoefficients
 from rtctl.compensation.planner import PlanInputs
 from rtctl.compensation.robotplan import RobotKit, force_scale
+from rtctl.compensation.toolload import full_engagement_x_mm
 from rtctl.demo.tracker_free import POSES
 from rtctl.examples import PLATE_X_MM
 from rtctl.path import ToolPath
@@ -66,8 +68,7 @@ def robot_kit(
     stiffness = fit_stiffness(robot, loads)
     kit = RobotKit(Path("-"), model, stiffness.model(robot), Path("-"), {})
 
-    half_arc = float(np.sqrt(actual_doc_mm * (2.0 * inputs.tool.radius_mm - actual_doc_mm)))
-    window = (PLATE_X_MM[0] + half_arc + 5.0, PLATE_X_MM[1] - half_arc - 5.0)
+    window = full_engagement_x_mm(PLATE_X_MM, actual_doc_mm, inputs.tool.radius_mm)
     seen = calibration.arm_deflection_seen_mm(window, rng)
     where = np.array([0.5 * sum(window), *nominal.commanded_mm_deg[0, 1:3]])
     scale, force = force_scale(kit, seen, where, inputs, coefficients, actual_doc_mm)
@@ -76,4 +77,4 @@ def robot_kit(
         "stiffness_loo_rms_mm": stiffness.rms_loo_mm,
         **force,
     }
-    return RobotKit(kit.local_file, model, kit.robot, kit.config_file, info, scale), info
+    return replace(kit, report=info, force_scale=scale), info

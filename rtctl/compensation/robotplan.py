@@ -19,7 +19,12 @@ import numpy as np
 
 from rtctl.compensation.materials import CuttingCoefficients
 from rtctl.compensation.planner import PlanInputs
-from rtctl.compensation.toolload import tool_force_n
+from rtctl.compensation.toolload import (
+    contact_half_arc_mm,
+    full_engagement_force_n,
+    full_engagement_x_mm,
+    tool_force_n,
+)
 from rtctl.errors import RtctlError
 from rtctl.examples import PLATE_X_MM, TOOL_DOWN_ABC_DEG
 from rtctl.path import ToolPath
@@ -92,17 +97,13 @@ def measured_force_scale(
     over the force model's: the planner's force model is fitted from slotting and may be off, in
     size and in direction, at the cut's small chips.
     """
-    from rtctl.recording import load_recording
+    from rtctl.recording import cut_stretches, load_recording
 
     cols = load_recording(recording)
-    run = (cols["phase"] == "cut") & (cols["state"] == "running")
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], run.astype(int), [0]])))
     x_all = cols["sp_x"]
     # The last pass along +X over the whole plate: the cut (its retract runs back along -X).
     passes = [
-        (int(a), int(b))
-        for a, b in zip(edges[::2], edges[1::2], strict=True)
-        if x_all[a] < plate_x_mm[0] and x_all[b - 1] > plate_x_mm[1]
+        (a, b) for a, b in cut_stretches(cols) if x_all[a] < plate_x_mm[0] and x_all[b - 1] > plate_x_mm[1]
     ]
     if not passes:
         raise RtctlError(f"{recording}: no cut pass over the plate to measure the force on")
@@ -112,10 +113,11 @@ def measured_force_scale(
     corr = np.stack([cols[f"corr_{k}"][a:b] for k in "xyz"], axis=1)
     h = m - np.cumsum(corr, axis=0) - kit.model.error_mm(sp)
     x = sp[:, 0]
-    half_arc = float(np.sqrt(actual_doc_mm * (2.0 * inputs.tool.radius_mm - actual_doc_mm)))
+    half_arc = contact_half_arc_mm(actual_doc_mm, inputs.tool.radius_mm)
+    lo, hi = full_engagement_x_mm(plate_x_mm, actual_doc_mm, inputs.tool.radius_mm)
     ok = np.all(np.isfinite(h), axis=1)
     air = ok & (x < plate_x_mm[0] - half_arc - 5.0) & (x > x[0] + 5.0)
-    full = ok & (x > plate_x_mm[0] + half_arc + 5.0) & (x < plate_x_mm[1] - half_arc - 5.0)
+    full = ok & (x > lo) & (x < hi)
     if air.sum() < 20 or full.sum() < 50:
         raise RtctlError(
             f"{recording}: too few measured cycles in air ({air.sum()}) or in the cut ({full.sum()})"
@@ -138,8 +140,7 @@ def force_scale(
     identified compliance at ``where_mm``, over the force model's at the depth the cut removed:
     a factor per base axis."""
     cut = replace(inputs.cut, radial_depth_mm=actual_doc_mm)
-    inside = (PLATE_X_MM[0] - 1e3, PLATE_X_MM[1] + 1e3)  # the full engagement's force
-    f_model = tool_force_n(np.asarray(where_mm, float)[None, :], inside, inputs.tool, cut, coefficients)[0]
+    f_model = full_engagement_force_n(inputs.tool, cut, coefficients)
     pose = np.array([*where_mm, *TOOL_DOWN_ABC_DEG])
     q = kit.robot.inverse_kinematics(pose, np.asarray(THESIS_HOME_Q_DEG, float))
     compliance = kit.robot.cartesian_compliance_mm_per_N(q)

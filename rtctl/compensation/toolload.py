@@ -29,6 +29,35 @@ from rtctl.errors import InputError
 FloatArray = NDArray[np.float64]
 
 
+def contact_half_arc_mm(radial_depth_mm: float, radius_mm: float) -> float:
+    """Half the length, along the feed, of the cutter's contact arc at a radial depth."""
+    return math.sqrt(radial_depth_mm * (2.0 * radius_mm - radial_depth_mm))
+
+
+def full_engagement_x_mm(
+    plate_x_mm: tuple[float, float], radial_depth_mm: float, radius_mm: float, margin_mm: float = 5.0
+) -> tuple[float, float]:
+    """Where along the feed the whole contact arc is in the plate, ``margin_mm`` inside its ends."""
+    half = contact_half_arc_mm(radial_depth_mm, radius_mm)
+    return plate_x_mm[0] + half + margin_mm, plate_x_mm[1] - half - margin_mm
+
+
+def full_engagement_force_n(
+    tool: EndMill, cut: CutConditions, coefficients: CuttingCoefficients
+) -> FloatArray:
+    """(3,) the mean force on the tool (N, base frame) with the whole contact arc in the plate."""
+    s = force_at_engagement(
+        cut.radial_depth_mm,
+        cut.axial_depth_mm,
+        cut.feed_mm_min,
+        cut.spindle_rpm,
+        tool=tool,
+        material=coefficients,
+        mode=cut.mode,
+    )
+    return -np.array([s.mean_fx_n, s.mean_fy_n, s.mean_fz_n])  # the part's reaction
+
+
 def tool_force_n(
     points_mm: ArrayLike,
     plate_x_mm: tuple[float, float],
@@ -45,18 +74,8 @@ def tool_force_n(
             "this path does not run that way",
             field="points",
         )
-    s = force_at_engagement(
-        cut.radial_depth_mm,
-        cut.axial_depth_mm,
-        cut.feed_mm_min,
-        cut.spindle_rpm,
-        tool=tool,
-        material=coefficients,
-        mode=cut.mode,
-    )
-    on_tool = -np.array([s.mean_fx_n, s.mean_fy_n, s.mean_fz_n])  # the part's reaction
-    d, r = cut.radial_depth_mm, tool.radius_mm
-    half_arc_mm = math.sqrt(d * (2.0 * r - d))
+    on_tool = full_engagement_force_n(tool, cut, coefficients)
+    half_arc_mm = contact_half_arc_mm(cut.radial_depth_mm, tool.radius_mm)
     x0, x1 = plate_x_mm
     entered = np.clip((x - (x0 - half_arc_mm)) / (2.0 * half_arc_mm), 0.0, 1.0)
     left = np.clip(((x1 + half_arc_mm) - x) / (2.0 * half_arc_mm), 0.0, 1.0)

@@ -44,12 +44,13 @@ from rtctl.demo.tracker_free import calibrate_robot
 from rtctl.errors import RtctlError
 from rtctl.examples import PLATE_X_MM, TIP_Z_MM, TOOL_DOWN_ABC_DEG, thesis_cut_path
 from rtctl.path import ToolPath, save_path
-from rtctl.recording import load_recording
+from rtctl.recording import cut_stretches, load_recording
 from rtctl.runtime.safety import Refusal
 from rtctl.testing.procs import CellProcess, DaemonProcess, free_port, merge_config
 
 log = logging.getLogger(__name__)
 
+NO_TRACKER = "predictive, no tracker"  # the spatial + angle plan cut open loop (issue 31)
 AIR_X_MM = (1482.0, 1568.0)  # the open-loop pass's straight stretch, away from its ends
 PLANING_FEED_MM_MIN = 41.0  # thesis §3.4: planing at half the cutting feed
 STRATEGIES = (
@@ -60,9 +61,8 @@ STRATEGIES = (
     "compliant + angle",
     "predictive",
     "predictive spatial + angle",
-    "predictive, no tracker",
+    NO_TRACKER,
 )
-NO_TRACKER = "predictive, no tracker"
 # The README's first command (rtctl demo --quick, one plate, under 3 minutes): the reference, the
 # thesis's tables 4.7/4.8 (data-driven, rigid, compliant) and the product's best plan.  The rest
 # (compliant + angle, thesis figs. 4.19/4.20; predictive static) with --all-plans or --all.
@@ -431,15 +431,11 @@ def _cut_segments(recording: Path) -> list[np.ndarray]:
     """Per-cycle tracking error norm (mm) of each stretch of the recording in the cut phase,
     over the cycles that had a measurement."""
     cols = load_recording(recording)
-    # Running only: once the path is done (or held) the phase still reads "cut" but no error is
-    # measured against a setpoint.
-    cut = (cols["phase"] == "cut") & (cols["state"] == "running")
     en = np.linalg.norm(np.stack([cols["e_x"], cols["e_y"], cols["e_z"]], axis=1), axis=1)
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], cut.astype(int), [0]])))
     # A cycle without a tool pose (the estimate older than the staleness limit for one cycle
     # after a stall, while the newest sample is fresh) records NaN: no error was measured, and
     # it neither ends the stretch nor makes its RMS NaN (rtctl summary leaves them out alike).
-    return [en[a:b][~np.isnan(en[a:b])] for a, b in zip(edges[::2], edges[1::2], strict=True)]
+    return [en[a:b][~np.isnan(en[a:b])] for a, b in cut_stretches(cols)]
 
 
 def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = False) -> ThicknessResult:

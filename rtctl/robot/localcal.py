@@ -303,7 +303,8 @@ def arm_deflection(robot: RobotModel, force_n: ArrayLike) -> Callable[[Vec], Vec
     frame): one force (3,) for every pose, or one per pose (N, 3); with ``robot``'s joint stiffness."""
     force = np.asarray(force_n, float)
     if not np.all(np.isfinite(force)):
-        raise CalibrationError("the force must be finite", field="force_n")
+        shown = force.tolist() if force.ndim == 1 else None  # one force: name it
+        raise CalibrationError("the force must be finite", field="force_n", value=shown)
 
     def deflection_mm(poses: Vec) -> Vec:
         f = np.broadcast_to(force, (len(poses), 3))
