@@ -3,7 +3,8 @@
 The event loop answers every robot packet (drivers/rsi.py).  If it stops — a call that blocks, a
 host stall that lets this thread run but not the loop, a bug that removes its reader — the robot
 gets no reply, counts a late one every cycle and stops on its Timeout, and nothing on the loop
-can say so.  This thread looks at the socket every half cycle.  A datagram that has waited a
+can say so.  This thread looks at the socket every half cycle, between the loop's replies
+(:func:`next_look_ns`).  A datagram that has waited a
 whole cycle while the loop read nothing is a stalled reply path: the thread logs an alarm, and
 from then on reads the socket itself and answers each packet "stay still" (the link's hold
 reply), until the loop runs again.  The loop, once back, takes the socket back
@@ -196,7 +197,7 @@ class ReplyWatch:
             while not self._stop.is_set():
                 self.beat_ns = time.monotonic_ns()
                 if self._taken_since_ns is None:
-                    self._watch(half_s)
+                    self._watch()
                 elif self._back.is_set():
                     self._rule = StallRule(self._cycle_ns)  # the loop gets a whole cycle from now
                     self._taken_since_ns = None  # and reads the socket again
@@ -211,8 +212,9 @@ class ReplyWatch:
         finally:
             self._sock.close()
 
-    def _watch(self, half_s: float) -> None:
-        time.sleep(half_s)
+    def _watch(self) -> None:
+        now = time.monotonic_ns()
+        time.sleep((next_look_ns(now, self._heartbeat(), self._cycle_ns) - now) / 1e9)
         waiting = bool(select.select([self._sock], [], [], 0)[0])
         now = time.monotonic_ns()
         if not self._rule.stalled(now, waiting, self._heartbeat()):
@@ -247,6 +249,25 @@ class ReplyWatch:
             self._sock.sendto(self._builder.build(ipoc, self._hold()), socket.MSG_DONTWAIT, addr)
             self._answered.append(Answered(ipoc, data, t_rx, time.monotonic_ns()))
             self.counters.answered += 1
+
+
+def next_look_ns(now_ns: int, heartbeat_ns: int, cycle_ns: int) -> int:
+    """When the watch next looks at the socket: every half cycle, a quarter cycle off the loop's
+    last read (``heartbeat_ns``).
+
+    Each look needs the GIL.  Taken while the loop answers a packet, it holds that reply up by the
+    GIL's switch interval or more; a quarter cycle after a read is between the loop's reply and
+    the next packet, due a whole cycle after the read.  If the loop stops reading, the looks go on
+    every half cycle from its last read.
+
+    >>> [next_look_ns(t, heartbeat_ns=10_000, cycle_ns=4_000) for t in (10_000, 11_000, 12_500, 20_000)]
+    [11000, 13000, 13000, 21000]
+    """
+    first = heartbeat_ns + cycle_ns // 4
+    if now_ns < first:
+        return first
+    half = cycle_ns // 2
+    return first + ((now_ns - first) // half + 1) * half
 
 
 def watch_priority(loop_priority: int) -> int:

@@ -1,11 +1,16 @@
 """Cycle recorder: every cycle to a CSV file, written off the event loop, nothing dropped.
 
-The control cycle appends one row (:class:`rtctl.recording.CycleRow`; O(1), no I/O); when the
-reply has gone out the RSI link stamps its send time and the row is queued.  A writer thread
-formats and writes the queue every ``flush_interval_s`` and flushes the file, so a kill loses at
-most that interval and the file is always whole lines (a torn last line is skipped by the
-reader).  If the disk fails, the error is kept in :attr:`error` and the daemon holds the robot:
-a cut without a recording is not a cut we can vouch for.
+The control cycle appends one row (:class:`rtctl.recording.CycleRow`; no I/O); when the reply has
+gone out the RSI link stamps its send time, and the row is formatted as its CSV line and queued,
+on the event loop, with the robot already answered.  A writer thread writes the queue every
+``flush_interval_s`` and flushes the file, so a kill loses at most that interval and the file is
+always whole lines (a torn last line is skipped by the reader).  If the disk fails, the error is
+kept in :attr:`error` and the daemon holds the robot: a cut without a recording is not a cut we
+can vouch for.
+
+The writer only writes, which releases the GIL.  A writer that formatted the rows held the GIL
+for about a millisecond every flush, and a robot packet that came meanwhile waited for it: most of
+the daemon's replies slower than 300 µs overlapped a flush (BENCHMARKS.md, "Who holds the GIL").
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ class Recorder:
         self.flush_interval_s = flush_interval_s
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.file = self.directory / (name or f"rtctl-{stamp}-{os.getpid()}.csv")
-        self._queue: collections.deque[CycleRow] = collections.deque()
+        self._queue: collections.deque[str] = collections.deque()  # CSV lines
         self._pending: CycleRow | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -58,7 +63,7 @@ class Recorder:
             # queueing it anyway grows the daemon by ~1 kB a cycle for as long as it holds.
             self.dropped += 1
             return
-        self._queue.append(rec)  # deque.append is atomic under the GIL: no lock in the cycle
+        self._queue.append(",".join([format_value(v) for v in rec]))  # atomic under the GIL: no lock
         self.queued += 1
 
     # --- writer thread ---
@@ -66,7 +71,7 @@ class Recorder:
         q = self._queue
         lines = []
         while q:
-            lines.append(",".join(format_value(v) for v in q.popleft()))
+            lines.append(q.popleft())
         if lines:
             f.write("\n".join(lines) + "\n")  # type: ignore[attr-defined]
             f.flush()  # type: ignore[attr-defined]
