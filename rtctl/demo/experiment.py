@@ -640,9 +640,9 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                 (planed, none.scan_file),
             )
             cell_info = {"fitted_here": True, "file": str(cal_file), **fit.as_dict()}
-            if cfg.robot_kit is not None and NO_TRACKER in cfg.strategies:
+            if cfg.robot_kit is not None:
                 # The same tracker-guided cut measures the cut's force on the arm, for the cuts
-                # without the tracker (rtctl/demo/tracker_free.py).
+                # without the tracker on this plate or later ones (rtctl/demo/tracker_free.py).
                 scale, force_info = measured_force_scale(
                     cfg.robot_kit,
                     s.daemon.recording(),

@@ -79,7 +79,9 @@ def twin(tmp_path_factory: pytest.TempPathFactory) -> dict[float, ThicknessResul
         cfg = replace(cfg, robot_kit=kit)
         for t in THICKNESSES_MM:
             one = replace(cfg, thicknesses_mm=(t,), open_loop_pass=False)  # the demo test has it
-            if t != CALIBRATION_MM:
+            if t == CALIBRATION_MM:  # the arm's load is measured on this plate's cut: in sample
+                one = replace(one, strategies=tuple(s for s in STRATEGIES if s != NO_TRACKER))
+            else:
                 first = out[CALIBRATION_MM].cell  # the cell and the arm's load: from its one cut
                 scale = tuple(first["tool_force"]["force_scale"])
                 one = replace(
@@ -156,8 +158,8 @@ def test_every_cut_the_model_did_not_plan_measures_inside_its_interval(
     # Only where the intervals hold over drawn cells (INTERVALS_HOLD_MM); at 3 mm they do not yet.
     checked = []
     for r in (twin[t] for t in THICKNESSES_MM if t in INTERVALS_HOLD_MM):
-        for name in STRATEGIES:
-            c = r.cut(name)
+        for c in r.cuts:
+            name = c.strategy
             if (
                 c.predicted_is_target
                 or c.error_mm is None
@@ -207,7 +209,9 @@ def test_without_the_tracker_the_cut_follows_the_path_and_leaves_the_tracker_gui
     # Issue 31: the robot's error planned out (a local model of 24 poses, the arm's identified
     # stiffness under the cut's force measured on the 6 mm calibration cut), no tracker in the
     # loop; the path error is the twin's true tool against the intended path, normal to the feed.
-    for r in twin.values():
+    # Cut at 3 mm only: the force on the arm is measured on the 6 mm plate's cut, so a 6 mm cut
+    # would be in sample (`rtctl demo --all` cuts all four plates).
+    for r in (twin[t] for t in THICKNESSES_MM if t != CALIBRATION_MM):
         free, guided = r.cut(NO_TRACKER), r.cut("predictive spatial + angle")
         held_out = re.search(r"held out ([\d.]+) mm", free.note)
         print(
