@@ -39,6 +39,7 @@ from rtctl.runtime.datadir import make_paths_folder
 from rtctl.runtime.datadir import resolve as resolve_dirs
 from rtctl.runtime.devices import make_spindle, make_tracker
 from rtctl.runtime.frames_check import frames_blockers
+from rtctl.runtime.gap import ReplyGap
 from rtctl.runtime.prepared import ReplyPreparer
 from rtctl.runtime.recorder import Recorder
 from rtctl.runtime.rt import CpuWakeupHold, background_thread
@@ -112,6 +113,7 @@ class Daemon:
         self.watchdog: Watchdog | None = None
         self.tracker_unused: str | None = None  # why the loop does not use the tracker, if it does not
         self._stop = asyncio.Event()
+        self.gap = ReplyGap(self.cfg.rsi.cycle_ms)  # requests and the supervisor run just after a reply
         # Path reads and checks: not real time (rtctl/runtime/rt.py, background_thread).
         self._background = ThreadPoolExecutor(1, "rtctl-background", initializer=background_thread)
         # Recordings and load's directories: config key > --data-dir > $STATE_DIRECTORY > cwd
@@ -134,6 +136,7 @@ class Daemon:
         ctl = self.controller
         assert ctl is not None
         cmd = str(req.get("cmd"))
+        await self.gap.wait()  # not while a robot packet may be waiting (rtctl/runtime/gap.py)
         try:
             if cmd == "status":
                 return {"ok": True, **self.status()}
@@ -230,6 +233,7 @@ class Daemon:
         alarms_sent = 0
         while not self._stop.is_set():
             await asyncio.sleep(0.02)
+            await self.gap.wait()  # the status for MQTT and the checks below: in the gap after a reply
             now = time.monotonic()
             if self.watchdog is not None:
                 self.watchdog.loop_alive(now)  # a stalled event loop stops the systemd pings
@@ -309,7 +313,7 @@ class Daemon:
                 r.sentype, r.correction, r.cartesian_element, r.joint_element, r.with_stop, r.digital_out
             )
             loop = asyncio.get_running_loop()
-            self.preparer = ReplyPreparer(ctl, builder, r.prepare_lead_ms, loop.call_later)
+            self.preparer = ReplyPreparer(ctl, builder, r.prepare_lead_ms, loop.call_later, gap=self.gap)
             self.link = await stack.enter_async_context(
                 RsiLink(
                     r.listen_host,
@@ -371,6 +375,7 @@ class Daemon:
         ctl = self.controller
         if ctl is None or name == "status":
             return
+        await self.gap.wait()
         try:
             ctl.command(name)
         except SafetyError as exc:

@@ -41,6 +41,7 @@ from collections.abc import Callable
 from rtctl.drivers.rsi_protocol import ReplyBuilder, RobotPacket
 from rtctl.errors import RobotLinkError
 from rtctl.runtime.control import Controller, Prepared
+from rtctl.runtime.gap import ReplyGap
 from rtctl.runtime.safety import State
 
 log = logging.getLogger(__name__)
@@ -83,8 +84,10 @@ class ReplyPreparer:
         lead_ms: float,
         call_later: Callable[[float, Callable[[], None]], asyncio.TimerHandle] | None = None,
         clock_ns: Callable[[], int] = time.monotonic_ns,
+        gap: ReplyGap | None = None,
     ) -> None:
         self.ctl = ctl
+        self.gap = gap  # told after each reply: the loop's other work waits for it
         self.builder = builder
         self.cycle_ns = ctl.cfg.rsi.cycle_ms * 1_000_000
         self.lead_ns = round(lead_ms * 1e6)
@@ -183,10 +186,13 @@ class ReplyPreparer:
         return self.ctl.hold_correction()
 
     def after_reply(self) -> None:
-        """The reply is out: deferred work, then the timer for the next preparation."""
+        """The reply is out: deferred work, the timer for the next preparation, then the gap for
+        the loop's other work (rtctl/runtime/gap.py)."""
         self._done_replies = self._done_replies + 1 if self.ctl.state is State.DONE else 0
         self.ctl.after_reply()
         self._schedule()
+        if self.gap is not None:
+            self.gap.replied()
 
     # ----- internals -----
 

@@ -9,6 +9,7 @@ point of preparing late).  The event loop's timer is the test's: it fires when t
 
 from __future__ import annotations
 
+import asyncio
 from dataclasses import replace
 
 import numpy as np
@@ -19,6 +20,7 @@ from rtctl.drivers.rsi_protocol import RobotPacket
 from rtctl.examples import thesis_cut_path
 from rtctl.runtime.config import Config
 from rtctl.runtime.control import Controller
+from rtctl.runtime.gap import ReplyGap
 from rtctl.runtime.prepared import KINDS, ReplyPreparer, reply_counts
 from rtctl.runtime.rsi_session import MIN_SESSION_CYCLES
 from rtctl.runtime.safety import Phase, State
@@ -438,3 +440,14 @@ def test_a_packet_the_reply_watch_answered_is_booked_still_and_the_path_waits() 
     assert ctl.state is State.RUNNING and rig.prep.counts["watch"] == 1
     _, d = rig.step()  # the next packet: computed on arrival (what was prepared is gone), and moves
     assert rig.kinds[-1] in ("first", "ipoc", "early") and np.any(np.array(d) != 0)
+
+
+async def test_after_each_reply_the_preparer_lets_the_waiting_requests_run() -> None:
+    rig = Rig()
+    rig.prep.gap = gap = ReplyGap(cycle_ms=4)
+    gap.max_wait_s = 60.0
+    request = asyncio.create_task(gap.wait())
+    await asyncio.sleep(0)
+    assert not request.done()
+    rig.step()  # a packet, its reply, the bookkeeping: then the gap
+    await asyncio.wait_for(request, 1.0)
