@@ -49,7 +49,7 @@ def cell_of(config: Path | None, host: Host) -> Cell:
 
 
 def run_checks(host: Host, cell: Cell, iface: str | None = None) -> list[Check]:
-    # The wire process runs one step above the daemon's priority (the unit: LimitRTPRIO=41).
+    # The reply watch runs one step above the daemon's priority (rsi_watch; the unit: LimitRTPRIO=41).
     needed = cell.priority + 1
     unit = checks.unit_limits(host, needed)
     return [

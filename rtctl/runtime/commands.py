@@ -2,9 +2,9 @@
 
 The controller (rtctl/runtime/control.py) checks a command against the robot and the tracker
 (its start blockers), then adopts the state these functions return.  They are functions of the
-state alone, so a command can also be applied to the state of a prepared reply that the wire
-process had already sent when the command came (Controller.commit): the command then comes
-after that packet, as it did in time.
+state alone: a command changes the controller's generation, so a reply prepared before it is
+dropped, not sent (rtctl/runtime/prepared.py, ``changed``), and the next one is prepared from the
+state the command left.
 """
 
 from __future__ import annotations
