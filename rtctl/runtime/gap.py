@@ -22,11 +22,11 @@ class ReplyGap:
 
     def __init__(self, cycle_ms: float) -> None:
         self.max_wait_s = MAX_WAIT_CYCLES * cycle_ms / 1000.0
-        self._waiters: list[asyncio.Future[None]] = []
+        self._waiters: set[asyncio.Future[None]] = set()
 
     def replied(self) -> None:
         """The reply is out (and its bookkeeping done): the waiting work may run now."""
-        waiters, self._waiters = self._waiters, []
+        waiters, self._waiters = self._waiters, set()
         for f in waiters:
             if not f.done():
                 f.set_result(None)
@@ -34,8 +34,16 @@ class ReplyGap:
     async def wait(self) -> None:
         """Until just after the next reply, or ``max_wait_s`` if none comes."""
         f: asyncio.Future[None] = asyncio.get_running_loop().create_future()
-        self._waiters.append(f)
+        self._waiters.add(f)
         try:
             await asyncio.wait_for(f, self.max_wait_s)
         except TimeoutError:
             pass  # no robot packet to keep clear of
+        finally:
+            # With no robot the supervisor waits every 20 ms and nothing calls replied(): a waiter
+            # left behind would be kept for as long as the daemon runs.
+            self._waiters.discard(f)
+
+    @property
+    def waiting(self) -> int:
+        return len(self._waiters)

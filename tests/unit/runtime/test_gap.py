@@ -32,5 +32,7 @@ async def test_every_waiting_request_goes_after_the_same_reply() -> None:
 async def test_with_no_robot_a_request_waits_at_most_one_and_a_half_cycles() -> None:
     gap = ReplyGap(cycle_ms=4)
     assert gap.max_wait_s == 0.006
-    await asyncio.wait_for(gap.wait(), 5.0)  # ends by itself: no reply ever comes
-    gap.replied()  # the timed-out waiter is not resolved twice
+    for _ in range(3):
+        await asyncio.wait_for(gap.wait(), 5.0)  # ends by itself: no reply ever comes
+    assert gap.waiting == 0  # a daemon with no robot keeps nothing of its timed-out waits
+    gap.replied()
