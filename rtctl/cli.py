@@ -89,6 +89,10 @@ def _sim(args: argparse.Namespace) -> int:
         from rtctl.sim.slotting import main as slot_main
 
         return slot_main(rest)
+    if args.device == "dial":
+        from rtctl.sim.dial import main as dial_main
+
+        return dial_main(rest)
     if args.device == "load-cell":
         from rtctl.sim.loadcell import main as load_main
 
@@ -182,10 +186,10 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     s = sub.add_parser(
         "sim",
         help="emulators: krc4, at960, cell, spindle; slotting (a drawn cell's dynamometer series), "
-        "load-cell (its arm's stiffness measurement)",
+        "load-cell (its arm's stiffness measurement), dial (its end mill's runout on a dial indicator)",
         add_help=False,
     )
-    s.add_argument("device", choices=("krc4", "at960", "cell", "spindle", "slotting", "load-cell"))
+    s.add_argument("device", choices=("krc4", "at960", "cell", "spindle", "slotting", "load-cell", "dial"))
     s.add_argument("rest", nargs=argparse.REMAINDER)
     s.set_defaults(fn=_sim)
 

@@ -32,6 +32,7 @@ SUBGROUPS: dict[str, tuple[str, ...]] = {
     "runout": ("tool.runout_mm", "tool.runout_phase_deg"),
     "diameter": ("tool.diameter_error_mm",),
     "seating": ("fixture.seating_rad",),
+    "registration": ("scan.registration_mm", "scan.registration_tilt_deg"),
 }
 PLATES_MM = (6.0, 5.0, 4.0, 3.0)  # the thesis's plates: drawn with the cell, so a saved draw holds them
 CENTRE_SEED = -1  # the centre of every range: the median cell, not a draw
@@ -44,6 +45,12 @@ def plate_key(key: str, thickness_mm: float) -> str:
 
 def _rng(seed: int, key: str) -> np.random.Generator:
     return np.random.default_rng([seed & 0xFFFFFFFF, zlib.crc32(key.encode())])
+
+
+def flute_rng(truth: CellTruth, key: str) -> np.random.Generator:
+    """A generator of the cell's own for a measurement of it (the dial's errors): by (seed, key),
+    so it draws the same every time and moves no other value."""
+    return _rng(truth.seed, key)
 
 
 @dataclass(frozen=True)

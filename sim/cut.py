@@ -47,7 +47,7 @@ def add_cell_choice(g: argparse.ArgumentParser | argparse._ArgumentGroup) -> Non
         default=[],
         metavar="GROUP",
         help="switch a group of the cell's physics to ideal (force, tool, runout, diameter, fixture, "
-        "seating, holder, plate, scan, variability, robot); repeatable",
+        "seating, holder, plate, scan, registration, variability, robot); repeatable",
     )
 
 

@@ -19,7 +19,7 @@ measured error is checked against the interval the planner stated before it was 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +36,7 @@ from rtctl.compensation.robotplan import RobotKit
 from rtctl.compensation.uncertainty import within_interval
 from rtctl.demo.experiment import NO_TRACKER
 from rtctl.demo.experiment_plans import PREDICTIVE, PlatePredictor, calibrate, thesis_plan
-from rtctl.demo.slotting import calibrated_coefficients, plan_inputs
+from rtctl.demo.slotting import calibrated_coefficients, dial_tool, plan_inputs
 from rtctl.errors import RtctlError
 from rtctl.examples import thesis_cut_path
 from rtctl.path import ToolPath
@@ -109,7 +109,10 @@ class Plate:
     nominal: ToolPath = field(default_factory=lambda: thesis_cut_path(DESIRED_DOC_MM))
 
     def __post_init__(self) -> None:
-        self.recipe, self.grid = thesis_plan(self.inputs, self.cache)
+        # The thesis's recipe on the thesis's tool ("cutter runout was not considered", §4.4); the
+        # predictive plans on the tool as the dial measured it.
+        nominal_tool = replace(self.inputs.tool, runout_mm=0.0, runout_phase_deg=0.0)
+        self.recipe, self.grid = thesis_plan(replace(self.inputs, tool=nominal_tool), self.cache)
         self.cell.reset()
         self.cell.planing_pass()
         self.cell.snapshot("planed")
@@ -239,10 +242,11 @@ def run_cell(seed: int, cfg: StudyConfig) -> dict[str, Any]:
     work.mkdir(parents=True, exist_ok=True)
     cache = Path(cfg.cache_dir) if cfg.cache_dir else work / "cache"
     coefficients, coeff_info = calibrated_coefficients(truth, work)
+    tool, dial_info = dial_tool(truth)
 
     def plate(t: float) -> Plate:
         fast = FastCell(truth, t, cache_dir=cache, seed=seed)
-        return Plate(fast, plan_inputs(t, coefficients), work / f"{t:g}mm", cache)
+        return Plate(fast, plan_inputs(t, coefficients, tool), work / f"{t:g}mm", cache)
 
     cal = plate(cfg.calibration_mm)
     cal_err, cal_doc, milled = cal.cut(cal.nominal)
@@ -260,6 +264,7 @@ def run_cell(seed: int, cfg: StudyConfig) -> dict[str, Any]:
         "seed": seed,
         "truth": truth.as_dict(),
         "coefficients": coeff_info,
+        "dial": dial_info,
         "calibration": {"thickness_mm": cfg.calibration_mm, "error_mm": cal_err, **fit.as_dict()},
         "robot_kit": kit_info,
         "thicknesses": {},

@@ -29,7 +29,7 @@ from rtctl.compensation.clouds import add_cloud_options
 from rtctl.compensation.fem import MeshSpec, PlateGeometry
 from rtctl.compensation.models import geometric_series_doc_mm
 from rtctl.compensation.planner import PlanInputs, PlanResult, plan_model
-from rtctl.compensation.tooling import CutConditions, EndMill
+from rtctl.compensation.tooling import CutConditions, EndMill, runout_from_dial
 from rtctl.errors import InputError
 
 
@@ -56,7 +56,16 @@ def _part_options(m: argparse.ArgumentParser) -> None:
     m.add_argument("--diameter-mm", type=float, default=25.4)
     m.add_argument("--flutes", type=int, default=4)
     m.add_argument("--helix-deg", type=float, default=30.0)
-    m.add_argument("--runout-mm", type=float, default=0.0)
+    m.add_argument("--runout-mm", type=float, default=0.0, help="the tool axis's offset from the spindle's")
+    m.add_argument("--runout-phase-deg", type=float, default=0.0, help="of that offset, from flute 0")
+    m.add_argument(
+        "--dial-mm",
+        type=float,
+        nargs="+",
+        metavar="MM",
+        help="a dial test indicator's reading on each flute's tip (flute 0, then each next flute ahead "
+        "in the cut; `rtctl sim dial` gives a drawn cell's): the runout and its phase from them",
+    )
     m.add_argument("--plate-width-mm", type=float, default=50.0)
     m.add_argument("--plate-height-mm", type=float, default=45.0, help="free height above the vise")
     m.add_argument("--base-height-mm", type=float, default=5.0)
@@ -258,6 +267,23 @@ def _plate_start(args: argparse.Namespace) -> float | None:
     return plate_start_from_path(load_path(args.path))
 
 
+def _tool(args: argparse.Namespace) -> EndMill:
+    runout, phase = args.runout_mm, args.runout_phase_deg
+    if args.dial_mm is not None:
+        if runout or phase:
+            raise InputError(
+                "give the dial's readings or the runout, not both", field="--dial-mm", value=args.dial_mm
+            )
+        if len(args.dial_mm) != args.flutes:
+            raise InputError(
+                f"needs one reading per flute ({args.flutes}, --flutes)",
+                field="--dial-mm",
+                value=args.dial_mm,
+            )
+        runout, phase = runout_from_dial(args.dial_mm, source="--dial-mm")
+    return EndMill(args.diameter_mm, args.flutes, args.helix_deg, runout, phase)
+
+
 def _inputs(args: argparse.Namespace, thickness: float) -> PlanInputs:
     rc = (
         np.zeros((3, 3))
@@ -274,7 +300,7 @@ def _inputs(args: argparse.Namespace, thickness: float) -> PlanInputs:
         model=args.model,
         material=args.material,
         coefficients=coefficients,
-        tool=EndMill(args.diameter_mm, args.flutes, args.helix_deg, args.runout_mm),
+        tool=_tool(args),
         cut=CutConditions(args.desired_doc_mm, args.axial_depth_mm, args.feed_mm_min, args.rpm, args.mode),
         plate=PlateGeometry(
             thickness, args.plate_width_mm, args.plate_height_mm, args.base_height_mm, args.base_thickness_mm

@@ -4,9 +4,10 @@ flute and disk.
 The flutes are cut into disks of height ``da`` along the tool axis.  For flute ``k`` at tool rotation
 ``theta`` the disk at height ``z`` (from the tip) has immersion
 ``phi = theta + k * pitch - 2 z tan(beta) / D`` (the helix makes higher disks lag); it cuts when
-``phi`` lies in the immersion window of :mod:`tooling`.  Its chip is ``h = c sin(phi)`` plus the
-runout term ``r_k - r_(k+1)`` (the radius of this flute minus the radius of the flute that cut the
-surface one tooth period before it), and its forces are ``dFt = (Ktc h + Kte) da`` etc.
+``phi`` lies in the immersion window of :mod:`tooling`.  Its chip is what the last flute that cut
+there left: ``h = min over m = 1..N of (m c sin(phi) + r_k - r_(k+m))``, with ``r_k`` the radius
+of flute k under runout (``r_k - r_(k+1)`` alone unless the runout takes a flute out of the cut,
+as it does at the thesis's few-µm chips), and its forces are ``dFt = (Ktc h + Kte) da`` etc.
 
 Forces are returned **on the part, in the cut frame** (X feed, Y into the material, Z toward the
 spindle), so ``Fy > 0`` pushes the wall away from the tool.  With the tooth velocity and the
@@ -123,20 +124,25 @@ def simulate(
     phi = theta[:, None, None] + flutes[None, :, None] * tool.pitch_rad - lag[None, None, :]
     phi = np.mod(phi, 2.0 * math.pi)
     cutting = (phi >= st) & (phi <= ex)
-    # Runout: flute k sits at R + rho cos(lambda - k pitch).  Flute k+1 is k+1 pitches further
-    # round (larger phi), so it passed this spot one tooth period earlier: flute k removes what
-    # flute k+1 left.
+    # Runout: flute k sits at R + rho cos(lambda - k pitch).  Flute k+m is m pitches further round
+    # (larger phi), so it passed this spot m tooth periods earlier: flute k removes what the last
+    # flute that cut left, which is flute k+1 unless the runout took that one out of the cut.
     lam = math.radians(tool.runout_phase_deg)
     r_k = tool.runout_mm * np.cos(lam - flutes * tool.pitch_rad)
-    dr = r_k - np.roll(r_k, -1)
-    h = c * np.sin(phi) + dr[None, :, None]
+    s = np.sin(phi)
+    h = c * s
+    if tool.runout_mm > 0.0:
+        h = np.full(phi.shape, np.inf)
+        for m in range(1, tool.flutes + 1):
+            dr = r_k - np.roll(r_k, -m)
+            h = np.minimum(h, m * c * s + dr[None, :, None])
     cutting &= h > 0
     h = np.where(cutting, h, 0.0)
     on = cutting.astype(float) * da
     dft = (k.ktc_n_mm2 * h + k.kte_n_mm) * on
     dfr = (k.krc_n_mm2 * h + k.kre_n_mm) * on
     dfa = (k.kac_n_mm2 * h + k.kae_n_mm) * on
-    sin_p, cos_p = np.sin(phi), np.cos(phi)
+    sin_p, cos_p = s, np.cos(phi)
     dfx = dft * cos_p + dfr * sin_p
     dfy = (dfr * cos_p - dft * sin_p) if cut.mode == "up" else (dft * sin_p - dfr * cos_p)
     torque = tool.radius_mm * dft.sum(axis=(1, 2)) / 1000.0

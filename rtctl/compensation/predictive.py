@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -209,6 +209,7 @@ class PredictiveResult:
             "method": "predictive (predicted face, mean plane at the desired depth)",
             "thickness_mm": self.inputs.thickness_mm,
             "coefficients": self.inputs.cutting_coefficients().as_dict(),
+            "tool": asdict(self.inputs.tool),  # its runout as the dial read it (--dial-mm)
             "cell": self.cell.as_dict(),
             "cell_track_record": cell_track_record(self.cell),
             "predicted_none": {

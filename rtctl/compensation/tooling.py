@@ -103,6 +103,41 @@ class EndMill:
         return 2.0 * math.pi / self.flutes
 
 
+def runout_from_dial(
+    readings_mm: list[float] | tuple[float, ...], source: str = "<input>"
+) -> tuple[float, float]:
+    """(runout_mm, runout_phase_deg) from a dial test indicator's reading on each flute's tip, the
+    tool turned by hand in the spindle: ``readings_mm[k]`` of flute ``k``, the flutes numbered so
+    that flute ``k + 1`` is the one *ahead* of flute ``k`` in the cut (it reaches the indicator
+    one pitch of rotation before flute ``k``).  The first harmonic of the readings is the parallel
+    runout (:class:`EndMill`); the rest (flute grinding, the reading's own error) it leaves out.
+
+    >>> r, ph = runout_from_dial([0.012, 0.0, -0.012, 0.0])   # flute 0 the largest
+    >>> round(r, 4), abs(round(ph, 1))
+    (0.012, 0.0)
+    >>> r, ph = runout_from_dial([0.0, 0.01, 0.0, -0.01])     # flute 1 the largest: 90 deg
+    >>> round(r, 4), round(ph % 360.0, 1)
+    (0.01, 90.0)
+    """
+    n = len(readings_mm)
+    _check(n >= 2, "needs one reading per flute (at least 2)", "dial_mm", list(readings_mm), source)
+    for k, v in enumerate(readings_mm):
+        _check(
+            _finite(v) and abs(v) < 1.0,
+            "must be a finite reading in mm (|r| < 1)",
+            f"dial_mm[{k}]",
+            v,
+            source,
+        )
+    pitch = 2.0 * math.pi / n
+    # r_k = rho cos(lambda - k pitch) = a cos(k pitch) + b sin(k pitch), (a, b) = rho (cos, sin)(lambda)
+    a = 2.0 / n * sum(v * math.cos(k * pitch) for k, v in enumerate(readings_mm))
+    b = 2.0 / n * sum(v * math.sin(k * pitch) for k, v in enumerate(readings_mm))
+    if n == 2:  # two flutes: only the difference is seen, and it lies along flute 0
+        a, b = 0.5 * (readings_mm[0] - readings_mm[1]), 0.0
+    return math.hypot(a, b), math.degrees(math.atan2(b, a))
+
+
 @dataclass(frozen=True)
 class CutConditions:
     """One peripheral pass. Defaults: the thesis's experiment (§3.4): 1 mm radial, 35 mm axial,

@@ -37,7 +37,7 @@ from rtctl.compensation.models import error_fraction, geometric_series_doc_mm
 from rtctl.compensation.pathout import compensated_path
 from rtctl.compensation.planner import PlanInputs
 from rtctl.compensation.robotplan import RobotKit, measured_force_scale
-from rtctl.compensation.tooling import CutConditions
+from rtctl.compensation.tooling import CutConditions, EndMill
 from rtctl.compensation.uncertainty import within_interval
 from rtctl.demo.experiment_plans import PREDICTIVE, PlatePredictor, calibrate, thesis_plan
 from rtctl.demo.tracker_free import calibrate_robot
@@ -96,6 +96,7 @@ class ExperimentConfig:
     cell_seed: int = DEMO_CELL_SEED  # the true cell, drawn from sim/cells.toml
     cell_without: tuple[str, ...] = ()  # groups of the twin's physics switched to ideal (ablations)
     coefficients: CuttingCoefficients | None = None
+    tool: EndMill | None = None  # the planner's end mill: its runout from `rtctl sim dial` (run_experiment)
     desired_doc_mm: float = 1.0
     open_loop_pass: bool = True  # an air pass without tracker feedback, for the tracking figure
     workdir: Path = Path(".")
@@ -455,15 +456,18 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
     work = cfg.workdir / (f"{t:g}mm" + ("-calibration" if calibration_only else ""))
     work.mkdir(parents=True, exist_ok=True)
     say(f"[{t:g} mm] model-based plan (force model + FE grid) ...")
-    inputs = PlanInputs(
+    # The thesis's recipe on the thesis's tool ("cutter runout was not considered", §4.4); the
+    # predictive plans, the cell's fit and the tool's load on the tool as the dial measured it.
+    recipe_inputs = PlanInputs(
         thickness_mm=t,
         material=cfg.material,
         cut=CutConditions(radial_depth_mm=cfg.desired_doc_mm),
         coefficients=cfg.coefficients,
     )
+    inputs = recipe_inputs if cfg.tool is None else replace(recipe_inputs, tool=cfg.tool)
     cache = cfg.cache_dir or cfg.workdir / "cache"
     with _twin_wall_built(t, cache):
-        plan, grid = thesis_plan(inputs, cache)
+        plan, grid = thesis_plan(recipe_inputs, cache)
     say(
         f"[{t:g} mm]   rigid {_mm(plan.doc_rigid_mm)}, compliant {_mm(plan.doc_compliant_mm)}, "
         f"angle {plan.angle_comp_deg:.3f} deg ({plan.plan_s:.1f} s{', cached' if not plan.plan_s else ''})"
@@ -894,6 +898,20 @@ def slotting_coefficients(cfg: ExperimentConfig) -> CuttingCoefficients:
     return k
 
 
+def dial_tool_of(cfg: ExperimentConfig) -> EndMill:
+    """``rtctl sim dial`` on the demo's end mill: the planner's tool with the runout it reads."""
+    from rtctl.demo.slotting import dial_tool
+    from rtctl.sim.cells import draw_cell
+
+    tool, info = dial_tool(draw_cell(cfg.cell_seed))
+    cfg.progress(
+        "dial indicator on the end mill's flutes: "
+        + " ".join(f"{v * 1000:+.1f}" for v in info["dial_mm"])
+        + f" µm -> runout {tool.runout_mm * 1000:.1f} µm at {tool.runout_phase_deg % 360:.0f}° from flute 0"
+    )
+    return tool
+
+
 def run_experiment(cfg: ExperimentConfig) -> list[ThicknessResult]:
     """Every thickness of ``cfg``; the predictive plans are calibrated on *one* cut: the
     uncompensated cut of the first plate, or at ``calibration_thickness_mm`` when that thickness is
@@ -902,6 +920,8 @@ def run_experiment(cfg: ExperimentConfig) -> list[ThicknessResult]:
     ``cfg.coefficients`` is given), as a user with a dynamometer starts."""
     if cfg.coefficients is None:
         cfg = replace(cfg, coefficients=slotting_coefficients(cfg))
+    if cfg.tool is None:
+        cfg = replace(cfg, tool=dial_tool_of(cfg))
     if NO_TRACKER in cfg.strategies and cfg.robot_kit is None:
         kit = calibrate_robot(cfg.workdir / "robot-local", cfg.cell_seed, cfg.desired_doc_mm, cfg.progress)
         cfg = replace(cfg, robot_kit=kit)

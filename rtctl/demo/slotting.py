@@ -12,8 +12,9 @@ from rtctl.compensation.calibration import calibrate, load_mean_forces
 from rtctl.compensation.coefficients import load_coefficients, save_coefficients
 from rtctl.compensation.materials import CuttingCoefficients
 from rtctl.compensation.planner import PlanInputs
-from rtctl.compensation.tooling import CutConditions
+from rtctl.compensation.tooling import CutConditions, EndMill, runout_from_dial
 from rtctl.sim.cells import CellTruth
+from rtctl.sim.dial import dial_readings_mm
 from rtctl.sim.slotting import SLOT_DEPTH_MM, SLOT_TOOL, write_series
 
 MATERIAL = "6061-T6"  # the elastic constants; the cutting coefficients come from the slotting fit
@@ -32,10 +33,25 @@ def calibrated_coefficients(truth: CellTruth, work: Path) -> tuple[CuttingCoeffi
     return k, {**k.as_dict(), "tests": cal.n_tests}
 
 
-def plan_inputs(thickness_mm: float, coefficients: CuttingCoefficients) -> PlanInputs:
+def plan_inputs(
+    thickness_mm: float, coefficients: CuttingCoefficients, tool: EndMill | None = None
+) -> PlanInputs:
     return PlanInputs(
         thickness_mm=thickness_mm,
         material=MATERIAL,
         cut=CutConditions(radial_depth_mm=1.0),
+        tool=tool or EndMill(),
         coefficients=coefficients,
     )
+
+
+def dial_tool(truth: CellTruth) -> tuple[EndMill, dict[str, Any]]:
+    """The end mill as the planner knows it after ``rtctl sim dial``: the thesis's nominal tool
+    with the runout of the dial's readings (``rtctl plan model --dial-mm``)."""
+    readings = dial_readings_mm(truth)
+    runout, phase = runout_from_dial(readings, source="rtctl sim dial")
+    return EndMill(runout_mm=runout, runout_phase_deg=phase), {
+        "dial_mm": readings,
+        "runout_mm": runout,
+        "runout_phase_deg": phase,
+    }

@@ -36,6 +36,7 @@ from rtctl.demo.experiment import (
     STRATEGIES,
     ExperimentConfig,
     ThicknessResult,
+    dial_tool_of,
     run_thickness,
     slotting_coefficients,
     table,
@@ -52,11 +53,13 @@ CALIBRATION_MM = 6.0  # the one uncompensated cut the cell is fitted from, for e
 THESIS_TABLE_3_1_MM = {6.0: 0.15, 5.0: 0.17, 4.0: 0.22, 3.0: 0.27}  # measured, non-compensated
 MAX_HOLDS_PER_PLATE = 3  # tracker-stale holds redone; more says the loop, not the machine, is slow
 MAX_REDONE_PER_PLATE = 3  # passes redone for late replies (the host starved the cell)
-# Where the planner's 90 % intervals cover 75-100 % of the cuts over drawn cells (`rtctl bench
-# robustness --cells 20`, BENCHMARKS.md): 6, 5 and 4 mm.  At 3 mm they cover 50-80 %: the model-form
-# term is one absolute figure while the model's error grows with the wall's compliance (issue 28's
-# note), so a 3 mm cut outside its interval is the known miss, not a regression this test can see.
+# Where the planner's 90 % intervals cover 80-100 % of the cuts over drawn cells (`rtctl bench
+# robustness --cells 20`, BENCHMARKS.md): every plan at 6, 5 and 4 mm, and at 3 mm every plan but the
+# thesis recipe's.  Its 3 mm plans program 1.8-2.3 mm, far past the 1 mm cut the cell was fitted on,
+# and cover 75-85 % over the cells; the demo's cell is one of the misses (rigid -0.74 mm measured,
+# -0.82 +- 0.07 predicted, in the fast mode), so they are not asserted there.
 INTERVALS_HOLD_MM = (6.0, 5.0, 4.0)
+RECIPE = ("rigid", "compliant", "compliant + angle")
 
 
 @pytest.fixture(scope="module")
@@ -74,6 +77,7 @@ def twin(tmp_path_factory: pytest.TempPathFactory) -> dict[float, ThicknessResul
     )
     try:
         cfg = replace(cfg, coefficients=slotting_coefficients(cfg))  # the dynamometer, first
+        cfg = replace(cfg, tool=dial_tool_of(cfg))  # the end mill's runout, on a dial indicator
         # The robot's local model and the arm's stiffness, for the cuts without the tracker.
         kit = calibrate_robot(work / "robot-local", cfg.cell_seed, cfg.desired_doc_mm, log.append)
         cfg = replace(cfg, robot_kit=kit)
@@ -155,15 +159,16 @@ def test_every_cut_the_model_did_not_plan_measures_inside_its_interval(
 ) -> None:
     # none, data-driven and the recipe's cuts: the calibrated model's prediction with its 90 %
     # interval, stated before the cut.  The 6 mm uncompensated cut is the calibration itself.
-    # Only where the intervals hold over drawn cells (INTERVALS_HOLD_MM); at 3 mm they do not yet.
+    # Where the intervals hold over drawn cells: not the recipe's at 3 mm (INTERVALS_HOLD_MM).
     checked = []
-    for r in (twin[t] for t in THICKNESSES_MM if t in INTERVALS_HOLD_MM):
+    for r in (twin[t] for t in THICKNESSES_MM):
         for c in r.cuts:
             name = c.strategy
             if (
                 c.predicted_is_target
                 or c.error_mm is None
                 or (r.thickness_mm == CALIBRATION_MM and name == "none")
+                or (r.thickness_mm not in INTERVALS_HOLD_MM and name in RECIPE)
             ):
                 continue
             checked.append((r.thickness_mm, name, c.predicted_error_mm, c.predicted_interval_mm, c.error_mm))

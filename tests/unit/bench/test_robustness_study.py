@@ -38,6 +38,10 @@ def test_one_cell_runs_every_plan_of_the_protocol(study: tuple[StudyConfig, list
     none = cell["thicknesses"]["5"]["plans"][0]
     assert 0.05 < none["error_mm"] < 0.5  # the wall bends away: it is left thick (thesis table 3.1: 0.17)
     assert cell["truth"]["seed"] == 3  # the drawn truth is reported, for the report
+    # The planner's runout is the dial's reading of the drawn one (within a few µm), not the truth.
+    dial, tool = cell["dial"], cell["truth"]["values"]["tool"]
+    assert len(dial["dial_mm"]) == 4 and dial["runout_mm"] != tool["runout_mm"]
+    assert dial["runout_mm"] == pytest.approx(tool["runout_mm"], abs=0.005)
     for p in cell["thicknesses"]["5"]["plans"]:
         if p["error_mm"] is not None:
             assert p["interval_mm"] is not None and p["interval_mm"] > 0  # stated before the cut

@@ -139,6 +139,27 @@ def test_sweep_writes_the_depth_per_thickness_plot(tmp_path: Path) -> None:
         (["plan", "model", "--thickness-mm", "1", *FAST], "less than the wall thickness"),
         (["plan", "model", "--thickness-mm", "4", "--material", "7075-T6", *FAST], "unknown material"),
         (["plan", "data-driven", "--error-mm", "0.2", "--out-path", "x.path"], "--out-path needs --path"),
+        (
+            ["plan", "model", "--thickness-mm", "4", "--dial-mm", "0.01", "0", "-0.01", *FAST],
+            "one reading per flute",
+        ),
+        (
+            [
+                "plan",
+                "model",
+                "--thickness-mm",
+                "4",
+                "--dial-mm",
+                "0.01",
+                "0",
+                "-0.01",
+                "0",
+                "--runout-mm",
+                "0.01",
+            ],
+            "not both",
+        ),
+        (["plan", "model", "--thickness-mm", "4", "--dial-mm", "2", "0", "0", "0", *FAST], "dial_mm[0]"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(
@@ -157,3 +178,12 @@ def test_malformed_point_cloud_exits_2_naming_file_and_line(
     bad.write_text("x,y,z\n" + "1,2,3\n" * 11 + "1,oops,3\n")
     assert main(["plan", "measure", "--planed", str(bad), "--milled", str(EX / "milled-4mm.csv")]) == 2
     assert f"{bad}:13: field 'y'" in capsys.readouterr().err
+
+
+def test_the_dial_readings_give_the_plan_its_runout(tmp_path: Path) -> None:
+    # A 15 µm runout toward flute 1 as a dial reads it: the report's tool carries it.
+    report = tmp_path / "r.json"
+    argv = ["plan", "model", "--thickness-mm", "4", "--report", str(report), *FAST]
+    assert main([*argv, "--dial-mm", "0.0", "0.015", "0.0", "-0.015"]) == 0
+    tool = json.loads(report.read_text())["tool"]
+    assert tool["runout_mm"] == pytest.approx(0.015) and tool["runout_phase_deg"] == pytest.approx(90.0)

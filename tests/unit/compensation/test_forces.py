@@ -77,6 +77,21 @@ def test_runout_loads_flutes_unequally() -> None:
     assert min(peaks[0], peaks[1]) > max(peaks[2], peaks[3]) + 1.0
 
 
+def test_a_runout_larger_than_the_chip_takes_flutes_out_and_moves_their_chips_to_the_next() -> None:
+    # The thesis cut (0.0205 mm per tooth, 1 mm radial: chips of at most 8 µm) with 0.015 mm of
+    # runout toward flute 1, radii R + rho (0, 1, 0, -1): flutes 0 and 3 (r_k - r_(k+1) = -rho)
+    # pass inside the surface and cut nothing; flute 1 removes what they left.  The material
+    # removed is the same, so without edge terms the linear model's mean forces do not move.
+    k = CuttingCoefficients(700.0, 210.0, 150.0, 0.0, 0.0, 0.0)
+    base = simulate(EndMill(), CutConditions(), k, n_angle=1440)
+    run = simulate(EndMill(runout_mm=0.015, runout_phase_deg=90.0), CutConditions(), k, n_angle=1440)
+    per_flute = [float(np.abs(run.dfy_n[:, f, :]).sum()) for f in range(4)]
+    assert per_flute[0] == per_flute[3] == 0.0
+    assert per_flute[1] > 5 * per_flute[2] > 0.0
+    assert run.fy_n.mean() == pytest.approx(base.fy_n.mean(), rel=1e-6)
+    assert run.fx_n.mean() == pytest.approx(base.fx_n.mean(), rel=1e-6)
+
+
 def test_force_at_engagement_summary() -> None:
     s = force_at_engagement(1.0, 35.0, 41.0, 1000.0, material="6061-T6-thesis", n_angle=1440)
     assert s.peak_single_flute_fy_n == pytest.approx(THESIS_PEAK_SINGLE_FLUTE_FY_N, rel=0.01)
