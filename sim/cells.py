@@ -47,12 +47,6 @@ def _rng(seed: int, key: str) -> np.random.Generator:
     return np.random.default_rng([seed & 0xFFFFFFFF, zlib.crc32(key.encode())])
 
 
-def flute_rng(truth: CellTruth, key: str) -> np.random.Generator:
-    """A generator of the cell's own for a measurement of it (the dial's errors): by (seed, key),
-    so it draws the same every time and moves no other value."""
-    return _rng(truth.seed, key)
-
-
 @dataclass(frozen=True)
 class CellTruth:
     """One true cell: ``values["group.name"]`` (per-plate values as ``"group.name@t"``)."""

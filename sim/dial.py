@@ -11,15 +11,19 @@ from __future__ import annotations
 
 import argparse
 import sys
+import zlib
+
+import numpy as np
 
 from rtctl.errors import RtctlError
-from rtctl.sim.cells import CellTruth, cutter, flute_rng
+from rtctl.sim.cells import CellTruth, cutter
 
 
 def dial_readings_mm(truth: CellTruth, flutes: int = 4) -> list[float]:
     """One reading per flute, in mm (module docstring)."""
     r = cutter(truth, flutes=flutes).flute_radii_mm()
-    noise = flute_rng(truth, "tool.dial").normal(0.0, truth["tool.dial_error_mm"], flutes)
+    rng = np.random.default_rng([truth.seed & 0xFFFFFFFF, zlib.crc32(b"tool.dial")])  # its own draws
+    noise = rng.normal(0.0, truth["tool.dial_error_mm"], flutes)
     return [float(v) for v in (r - r.mean() + noise)]
 
 

@@ -19,7 +19,7 @@ measured error is checked against the interval the planner stated before it was 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -109,10 +109,7 @@ class Plate:
     nominal: ToolPath = field(default_factory=lambda: thesis_cut_path(DESIRED_DOC_MM))
 
     def __post_init__(self) -> None:
-        # The thesis's recipe on the thesis's tool ("cutter runout was not considered", §4.4); the
-        # predictive plans on the tool as the dial measured it.
-        nominal_tool = replace(self.inputs.tool, runout_mm=0.0, runout_phase_deg=0.0)
-        self.recipe, self.grid = thesis_plan(replace(self.inputs, tool=nominal_tool), self.cache)
+        self.recipe, self.grid = thesis_plan(self.inputs, self.cache)  # on the thesis's tool
         self.cell.reset()
         self.cell.planing_pass()
         self.cell.snapshot("planed")

@@ -129,12 +129,13 @@ def runout_from_dial(
             v,
             source,
         )
-    pitch = 2.0 * math.pi / n
-    # r_k = rho cos(lambda - k pitch) = a cos(k pitch) + b sin(k pitch), (a, b) = rho (cos, sin)(lambda)
-    a = 2.0 / n * sum(v * math.cos(k * pitch) for k, v in enumerate(readings_mm))
-    b = 2.0 / n * sum(v * math.sin(k * pitch) for k, v in enumerate(readings_mm))
     if n == 2:  # two flutes: only the difference is seen, and it lies along flute 0
         a, b = 0.5 * (readings_mm[0] - readings_mm[1]), 0.0
+    else:
+        # r_k = rho cos(lambda - k pitch) = a cos(k pitch) + b sin(k pitch), (a, b) = rho (cos, sin)(lambda)
+        pitch = 2.0 * math.pi / n
+        a = 2.0 / n * sum(v * math.cos(k * pitch) for k, v in enumerate(readings_mm))
+        b = 2.0 / n * sum(v * math.sin(k * pitch) for k, v in enumerate(readings_mm))
     return math.hypot(a, b), math.degrees(math.atan2(b, a))
 
 

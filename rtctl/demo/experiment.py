@@ -456,18 +456,18 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
     work = cfg.workdir / (f"{t:g}mm" + ("-calibration" if calibration_only else ""))
     work.mkdir(parents=True, exist_ok=True)
     say(f"[{t:g} mm] model-based plan (force model + FE grid) ...")
-    # The thesis's recipe on the thesis's tool ("cutter runout was not considered", §4.4); the
-    # predictive plans, the cell's fit and the tool's load on the tool as the dial measured it.
-    recipe_inputs = PlanInputs(
+    # The predictive plans, the cell's fit and the tool's load on the tool as the dial measured it;
+    # the thesis recipe on the thesis's tool (thesis_plan).
+    inputs = PlanInputs(
         thickness_mm=t,
         material=cfg.material,
         cut=CutConditions(radial_depth_mm=cfg.desired_doc_mm),
+        tool=cfg.tool or EndMill(),
         coefficients=cfg.coefficients,
     )
-    inputs = recipe_inputs if cfg.tool is None else replace(recipe_inputs, tool=cfg.tool)
     cache = cfg.cache_dir or cfg.workdir / "cache"
     with _twin_wall_built(t, cache):
-        plan, grid = thesis_plan(recipe_inputs, cache)
+        plan, grid = thesis_plan(inputs, cache)
     say(
         f"[{t:g} mm]   rigid {_mm(plan.doc_rigid_mm)}, compliant {_mm(plan.doc_compliant_mm)}, "
         f"angle {plan.angle_comp_deg:.3f} deg ({plan.plan_s:.1f} s{', cached' if not plan.plan_s else ''})"

@@ -92,7 +92,9 @@ def inputs_with_coefficients(inputs: PlanInputs, coefficients_file: Path | str) 
 
 def thesis_plan(inputs: PlanInputs, cache_dir: Path) -> tuple[ModelPlan, ComplianceGrid]:
     """The thesis recipe's plan and the planner's FE grid, cached side by side (a second run, or the
-    tests after a demo, skip the FE work)."""
+    tests after a demo, skip the FE work).  The recipe runs on the thesis's tool whatever runout
+    ``inputs`` carries ("cutter runout was not considered", §4.4); the predictive plans use it."""
+    inputs = replace(inputs, tool=replace(inputs.tool, runout_mm=0.0, runout_phase_deg=0.0))
     pfile = plan_file(inputs, cache_dir)
     if inputs.coefficients is not None:  # the plan (not the grid) depends on them: a file of its own
         k = inputs.coefficients
