@@ -33,6 +33,8 @@ SUBGROUPS: dict[str, tuple[str, ...]] = {
     "diameter": ("tool.diameter_error_mm",),
     "seating": ("fixture.seating_rad",),
     "registration": ("scan.registration_mm", "scan.registration_tilt_deg"),
+    "thermal": ("variability.spindle_growth_mm_per_cut", "variability.spindle_growth_max_mm"),
+    "repeatability": ("variability.robot_repeatability_mm",),
 }
 PLATES_MM = (6.0, 5.0, 4.0, 3.0)  # the thesis's plates: drawn with the cell, so a saved draw holds them
 CENTRE_SEED = -1  # the centre of every range: the median cell, not a draw
@@ -94,7 +96,7 @@ class CellTruth:
         return {"format": TRUTH_FORMAT, "seed": self.seed, "values": groups, "ideal": list(self.ideal)}
 
     def without(self, *groups: str) -> CellTruth:
-        """The same cell with these groups (or sub-groups: runout, diameter, seating) ideal."""
+        """The same cell with these groups (or the sub-groups of :data:`SUBGROUPS`) ideal."""
         known = GROUPS + tuple(SUBGROUPS)
         for g in groups:
             if g not in known:

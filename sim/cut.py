@@ -138,7 +138,8 @@ def attach_cut_physics(robot: Any, world: Any, args: argparse.Namespace) -> dict
     part, truth = _part_model(args)
     # Cut to cut, what the loop leaves and the tracker on the spindle housing cannot see (the
     # robot's residual, the spindle's growth); the tracker's own noise is the simulated AT960's.
-    var = CutVariability(truth, args.seed, tracker_noise=False)  # each reset or restore: a cut
+    # Each reset or restore: a cut.
+    var = CutVariability(truth, args.seed, plate_mm=float(args.part_thickness_mm), tracker_noise=False)
     scan_errors = ScanErrors.of(truth)
     snapshots: dict[str, np.ndarray] = {}
     model_world = hasattr(world, "external_force_N")

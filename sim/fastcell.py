@@ -192,7 +192,7 @@ class FastCell:
         self.part: PartModel = build(
             truth, thickness_mm, cache_dir=cache_dir, time_scale=feed_scale, seed=seed
         )
-        self.variability = CutVariability(truth, seed, tracker_noise=tracker_noise)
+        self.variability = CutVariability(truth, seed, plate_mm=thickness_mm, tracker_noise=tracker_noise)
         self.scan_errors = ScanErrors.of(truth)
         self.loop = LoopResidual() if loop else None
         if loop:

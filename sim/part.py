@@ -223,9 +223,10 @@ class PartModel:
 
     # ----- state -----
     def reset(self) -> None:
-        """A fresh plate: the raw face stands ``stock_mm`` proud of the datum, gently uneven."""
+        """A fresh plate: the raw face stands ``stock_mm`` proud of the datum, gently uneven (each
+        nominal thickness its own plate, its own sawn face)."""
         s = self.spec
-        rng = np.random.default_rng(s.seed)
+        rng = np.random.default_rng([s.seed, round(1000 * s.thickness_mm)])  # each plate its own
         xx, zz = np.meshgrid(self.cols_x_mm, self.rows_z_mm, indexing="ij")
         wav = np.zeros_like(xx)
         for _ in range(3):  # a few long waves: a sawn, unplaned face

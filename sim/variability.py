@@ -82,6 +82,7 @@ class CutVariability:
         truth: Truth,
         seed: int = 0,
         *,
+        plate_mm: float = 0.0,
         feed_mm_min: float = 82.0,
         x_range_mm: tuple[float, float] = (1400.0, 1650.0),
         tracker_noise: bool = True,
@@ -96,7 +97,11 @@ class CutVariability:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise InputError("cut variability: must be finite and >= 0", field=name, value=v)
-        self._rng = np.random.default_rng([int(getattr(truth, "seed", 0)), int(seed), 28])
+        # Each plate its own stream (``plate_mm``, its nominal thickness): cut k of one plate is not
+        # cut k of the next, as on a real cell.
+        self._rng = np.random.default_rng(
+            [int(getattr(truth, "seed", 0)), int(seed), 28, round(1000 * float(plate_mm))]
+        )
         self._growth_sign = float(self._rng.choice([-1.0, 1.0]))
         # The tracker term is uncorrelated beyond the tool's travel in one loop time constant
         # (0.11 mm at 82 mm/min); a node every max(that, 0.25 mm: the height map's pitch) is as fine

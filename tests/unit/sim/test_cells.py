@@ -133,6 +133,9 @@ def test_without_each_group_sets_what_it_should_and_keeps_the_rest() -> None:
     assert (fx.clamp_offset_mm, fx.seating_rad, fx.twist_scale, fx.bearing_offset_mm) == (0, 0, 0, 0)
     assert fx.rot_stiffness_nmm_rad == t["fixture.rot_stiffness_nmm_rad"]  # the drawn stiffness stays
     assert cells.fixture(t.without("seating")).seating_rad == 0.0
+    th = t.without("thermal")
+    assert th["variability.spindle_growth_max_mm"] == 0.0
+    assert th["variability.robot_repeatability_mm"] == t["variability.robot_repeatability_mm"] > 0.0
     assert cells.fixture(t.without("seating")).clamp_offset_mm == t["fixture.clamp_offset_mm"]
     assert cells.holder(t) is not None and cells.holder(t.without("holder")) is None
     assert t.without("plate").plate(3.0) == {"thickness_error_mm": 0.0, "free_height_error_mm": 0.0}

@@ -70,3 +70,14 @@ def test_same_seed_same_cuts_and_bad_values() -> None:
     assert np.array_equal(offsets(a, xs), offsets(b, xs))
     with pytest.raises(InputError, match="repeatability_mm"):
         CutVariability(truth(rep=-1.0))  # type: ignore[arg-type]
+
+
+def test_each_plate_of_a_cell_has_its_own_cuts() -> None:
+    """Cut k of the 5 mm plate is not cut k of the 6 mm one: a planner fitted on one plate must not
+    find the same robot residual waiting on the next."""
+    xs = np.linspace(1500.0, 1550.0, 5)
+    six = CutVariability(truth(rep=0.01), seed=9, plate_mm=6.0)  # type: ignore[arg-type]
+    five = CutVariability(truth(rep=0.01), seed=9, plate_mm=5.0)  # type: ignore[arg-type]
+    for _ in range(3):
+        a, b = offsets(six, xs), offsets(five, xs)
+        assert np.abs(a - b).max() > 1e-4
