@@ -60,6 +60,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="GROUP",
         help="switch a hidden-physics group of the twin off (repeatable): which part misses a goal",
     )
+    p.add_argument(
+        "--face",
+        choices=("planing", "scan"),
+        default="planing",
+        help="the predictive plans' and the cell fit's face: the planing pass (its path and its measured "
+        "spring-back; default) or the planed scan's plane (carries that scan's registration)",
+    )
 
 
 def seeds(first: int, n: int) -> list[int]:
@@ -185,6 +192,7 @@ def run(args: argparse.Namespace) -> int:
         cache_dir=str(args.cache_dir or default_cache_dir()),
         thicknesses_mm=tuple(args.thickness_mm),
         ideal=tuple(args.ideal),
+        face=args.face,
     )
     workers = args.workers or min(len(cells), os.cpu_count() or 1)
     t0 = time.perf_counter()

@@ -41,7 +41,7 @@ from rtctl.errors import RtctlError
 from rtctl.examples import thesis_cut_path
 from rtctl.path import ToolPath
 from rtctl.sim.cells import draw_cell
-from rtctl.sim.fastcell import FastCell
+from rtctl.sim.fastcell import PLANING_FEED_MM_MIN, FastCell
 
 FloatArray = np.ndarray
 DESIRED_DOC_MM = 1.0
@@ -70,6 +70,9 @@ class StudyConfig:
     thicknesses_mm: tuple[float, ...] = (5.0, 4.0, 3.0)
     calibration_mm: float = 6.0
     ideal: tuple[str, ...] = ()  # hidden-physics groups switched off (the ablation of a missed goal)
+    # What the predictive plans and the cell's fit take the cut's depth past: the planing pass
+    # (``--planing-path``, rtctl/compensation/planing.py) or the planed scan's plane.
+    face: str = "planing"
 
 
 @dataclass
@@ -107,6 +110,7 @@ class Plate:
     work: Path
     cache: Path
     nominal: ToolPath = field(default_factory=lambda: thesis_cut_path(DESIRED_DOC_MM))
+    face: str = "planing"  # StudyConfig.face
 
     def __post_init__(self) -> None:
         self.recipe, self.grid = thesis_plan(self.inputs, self.cache)  # on the thesis's tool
@@ -119,6 +123,11 @@ class Plate:
         self.cuts = 0
         # The raw face below the cut, which both scans see: the milled scan is registered there.
         self.raw_band_z_mm = path_raw_band_z_mm(self.nominal, self.grid.geometry, self.inputs.tool.radius_mm)
+        # The pass FastCell.planing_pass ran, as the user has it.
+        self.planing_path = thesis_cut_path(0.0, PLANING_FEED_MM_MIN) if self.face == "planing" else None
+
+    def predictor(self, cell: CellCompliance) -> PlatePredictor:
+        return PlatePredictor(self.inputs, self.grid, cell, self.planed_pts, self.nominal, self.planing_path)
 
     def cut(self, path: ToolPath, tracker: bool = True) -> tuple[float, float, FloatArray]:
         """(error mm, actual depth mm, milled scan) of ``path`` cut on the restored planed plate,
@@ -154,7 +163,7 @@ def run_plate(
     """Every plan of the protocol on one planed plate (step 3 of the module docstring); with
     ``kit``, the spatial + angle plan again without the tracker (rtctl/bench/robustness_robot.py)."""
     rows: list[CutRow] = []
-    predictor = PlatePredictor(plate.inputs, plate.grid, cell, plate.planed_pts, plate.nominal)
+    predictor = plate.predictor(cell)
 
     def cut(
         plan: str, path: ToolPath, programmed: str, note: str = "", p: PlatePredictor = predictor
@@ -201,8 +210,9 @@ def run_plate(
             plate.work / "cell-updated.toml",
             ("planed scan", "spatial + angle scan"),
             prior=cell,
+            planing_path=plate.planing_path,
         )
-        p2 = PlatePredictor(plate.inputs, plate.grid, updated_cell, plate.planed_pts, plate.nominal)
+        p2 = plate.predictor(updated_cell)
         try:
             pp, path2 = p2.plan("predictive spatial + angle")
             cut(
@@ -243,7 +253,7 @@ def run_cell(seed: int, cfg: StudyConfig) -> dict[str, Any]:
 
     def plate(t: float) -> Plate:
         fast = FastCell(truth, t, cache_dir=cache, seed=seed)
-        return Plate(fast, plan_inputs(t, coefficients, tool), work / f"{t:g}mm", cache)
+        return Plate(fast, plan_inputs(t, coefficients, tool), work / f"{t:g}mm", cache, face=cfg.face)
 
     cal = plate(cfg.calibration_mm)
     cal_err, cal_doc, milled = cal.cut(cal.nominal)
@@ -256,6 +266,7 @@ def run_cell(seed: int, cfg: StudyConfig) -> dict[str, Any]:
         cal.nominal,
         work / "cell.toml",
         ("planed scan", "milled scan"),
+        planing_path=cal.planing_path,
     )
     out: dict[str, Any] = {
         "seed": seed,

@@ -48,6 +48,8 @@ from rtctl.compensation.cutscan import (
     raw_band_z_mm,
 )
 from rtctl.compensation.measure import Registration, fit_plane, register_on_band
+from rtctl.compensation.planing import PlaningPass
+from rtctl.compensation.predict import SurfaceModel
 from rtctl.compensation.uncertainty import (
     LEVEL,
     PRIOR,
@@ -156,9 +158,15 @@ def fit_cell(
     plate: dict[str, Any] | None = None,
     prior: CellCompliance | None = None,
     thickness_mm: float | None = None,
+    planing: PlaningPass | None = None,
 ) -> CellFit:
     """Fit the cell compliance; ``model_for(cell)`` builds the :class:`SurfaceModel` of this cut's
     plate for a trial cell (the FE grid is built once by the caller and shared).
+
+    With ``planing`` (the pass that made the planed face), the programmed depth is the cut's edge
+    past the planing pass's plus what that pass sprang back on each trial cell
+    (:mod:`rtctl.compensation.planing`), not past the planed scan's plane: that scan's registration
+    error stays out of the fit.
 
     With ``prior`` (a cell fitted before, with its covariance), this cut *updates* it: the least
     squares add ``(θ - θ0)ᵀ Σ0⁻¹ (θ - θ0)`` to the bins' misfit (over their variance ``s²``, itself
@@ -222,7 +230,16 @@ def fit_cell(
         (max(float(z_part[idx].min()), gz[0]), min(float(z_part[idx].max()), gz[-1])),
     )
     bx, bz, bd, bn = bins(x_part[idx], z_part[idx], depth[idx], region)
-    prog = programmed_depth_mm(path, geo, face, gx, gz)
+    past_planing = None if planing is None else planing.relative_mm(path, geo, gx, gz)
+
+    def programmed(m: SurfaceModel) -> FloatArray:
+        if past_planing is None:
+            return scan_prog
+        assert planing is not None
+        return past_planing + planing.springback_mm(m)
+
+    scan_prog = programmed_depth_mm(path, geo, face, gx, gz)
+    prog = programmed(base)  # on the rigid cell: for the plausibility check only
     pts = np.stack([bx, bz], axis=1)
     prog_at = np.asarray(RegularGridInterpolator((gx, gz), prog)(pts))
     w = bn / bn.sum()
@@ -244,7 +261,7 @@ def fit_cell(
 
     def predicted(u: FloatArray) -> FloatArray:
         m = model_for(cell_of(np.maximum(u, 0.0)))
-        d = m.predict(prog).depth_mm
+        d = m.predict(programmed(m)).depth_mm
         return np.asarray(RegularGridInterpolator((gx, gz), d)(pts))
 
     fi = [PARAMS.index(k) for k in free]

@@ -367,8 +367,9 @@ def _model(args: argparse.Namespace) -> int:
         from rtctl.compensation.cli_predictive import run_model
 
         return run_model(args, [_inputs(args, t) for t in args.thickness_mm])
-    if args.planed:
-        raise InputError("--planed belongs to the predictive recipe", source="<cli>", field="--recipe")
+    for flag, given in (("--planed", args.planed), ("--planing-path", args.planing_path)):
+        if given:
+            raise InputError(f"{flag} belongs to the predictive recipe", source="<cli>", field="--recipe")
     results = [plan_model(_inputs(args, t)) for t in args.thickness_mm]
     predictions = []
     for r in results:

@@ -2,11 +2,12 @@
 
 ::
 
-    rtctl plan calibrate-cell --planed P.csv --milled M.csv --thickness-mm 6 --path CUT.path --out cell.toml
+    rtctl plan calibrate-cell --planed P.csv --milled M.csv --thickness-mm 6 --path CUT.path \\
+        --planing-path PLANING.path --out cell.toml
     rtctl plan calibrate-cell --prior cell.toml --planed P3.csv --milled M3.csv --thickness-mm 3 \\
         --path COMPENSATED.path --out cell2.toml      (update the cell from a later cut's scans)
-    rtctl plan model --thickness-mm 3 --cell cell.toml [--planed P3.csv] [--spatial] [--angle] \\
-        --path NOMINAL.path --out-path comp.path --report plan.json
+    rtctl plan model --thickness-mm 3 --cell cell.toml [--planed P3.csv [--planing-path PLANING.path]] \\
+        [--spatial] [--angle] --path NOMINAL.path --out-path comp.path --report plan.json
 
 ``--recipe thesis`` on ``plan model`` gives the thesis's column-max / series / angle plans
 (``rtctl.compensation.cli``).  Handlers return an exit code; bad input raises an RtctlError.
@@ -22,8 +23,9 @@ from typing import Any
 from rtctl.compensation.cell import PARAMS, CellCompliance, cell_track_record, load_cell, save_cell
 from rtctl.compensation.cellfit import fit_cell
 from rtctl.compensation.clouds import cloud_from_args
-from rtctl.compensation.cutscan import cut_band_face, cut_geometry, programmed_depth_mm
+from rtctl.compensation.cutscan import CutGeometry, cut_band_face, cut_geometry, programmed_depth_mm
 from rtctl.compensation.measure import load_point_cloud
+from rtctl.compensation.planing import PlaningPass, planing_pass
 from rtctl.compensation.planner import PlanInputs
 from rtctl.compensation.predictive import (
     Kind,
@@ -52,15 +54,28 @@ def _need_path(args: argparse.Namespace, why: str) -> ToolPath:
     return load_path(args.path)
 
 
-def base_programmed(args: argparse.Namespace, plate: Plate) -> Any:
-    """With ``--planed``: the nominal path's programmed depth past the measured planed face."""
+def _planing(args: argparse.Namespace, planed: Any, where: CutGeometry, plate: Plate) -> PlaningPass | None:
+    """``--planing-path``: the pass that made the planed face, its depth measured on ``planed``."""
+    if args.planing_path is None:
+        return None
+    return planing_pass(planed, load_path(args.planing_path), where, plate.grid.geometry, str(args.planed))
+
+
+def base_programmed(args: argparse.Namespace, plate: Plate, cell: CellCompliance) -> Any:
+    """With ``--planed``: the nominal path's programmed depth past the measured planed face, or
+    with ``--planing-path`` past the planing pass plus its spring-back on ``cell``."""
     if not args.planed:
         return None
     path = _need_path(args, "with --planed (its poses say where the cut runs)")
     geo = plate.grid.geometry
     where = cut_geometry(path, geo, plate.inputs.tool.radius_mm, args.plate_start_x_mm)
-    face = cut_band_face(load_point_cloud(args.planed), where, geo, str(args.planed))
-    return programmed_depth_mm(path, where, face, plate.grid.x_mm, plate.grid.z_mm)
+    planed = load_point_cloud(args.planed)
+    planing = _planing(args, planed, where, plate)
+    g = plate.grid
+    if planing is not None:
+        return planing.relative_mm(path, where, g.x_mm, g.z_mm) + planing.springback_mm(plate.model(cell))
+    face = cut_band_face(planed, where, geo, str(args.planed))
+    return programmed_depth_mm(path, where, face, g.x_mm, g.z_mm)
 
 
 def print_result(r: PredictiveResult, kind: Kind) -> None:
@@ -135,10 +150,16 @@ def run_model(args: argparse.Namespace, inputs: list[PlanInputs]) -> int:
         raise InputError("--out-path takes exactly one --thickness-mm", source="<cli>", field="--out-path")
     if args.planed and len(inputs) != 1:
         raise InputError("--planed is the scan of one plate: give one --thickness-mm", field="--planed")
+    if args.planing_path is not None and not args.planed:
+        raise InputError(
+            "--planing-path needs --planed (the planing pass's depth is measured on the planed scan)",
+            source="<cli>",
+            field="--planing-path",
+        )
     results = []
     for inp in inputs:
         plate = build_plate(inp)
-        r = predictive_plans(plate, cell, (kind,), base_programmed(args, plate))
+        r = predictive_plans(plate, cell, (kind,), base_programmed(args, plate, cell))
         print_result(r, kind)
         results.append(r)
     if args.out_path is not None:
@@ -173,9 +194,10 @@ def run_calibrate_cell(args: argparse.Namespace, inputs: PlanInputs) -> int:
     geo = plate.grid.geometry
     where = cut_geometry(path, geo, inputs.tool.radius_mm, args.plate_start_x_mm)
     keys = plate_keys(inputs)
+    planed = cloud_from_args(args, args.planed)  # --frames/--transform/--crop-* (compensation.clouds)
     fit = fit_cell(
         plate.model,
-        cloud_from_args(args, args.planed),  # --frames/--transform/--crop-* (compensation.clouds)
+        planed,
         cloud_from_args(args, args.milled),
         path,
         where,
@@ -185,6 +207,7 @@ def run_calibrate_cell(args: argparse.Namespace, inputs: PlanInputs) -> int:
         plate=keys,
         prior=prior,
         thickness_mm=inputs.thickness_mm,
+        planing=_planing(args, planed, where, plate),
     )
     c = fit.cell
     what = f"updated from {args.prior} with" if prior else "fitted on"
@@ -225,6 +248,7 @@ def run_calibrate_cell(args: argparse.Namespace, inputs: PlanInputs) -> int:
         "planed": str(args.planed),
         "milled": str(args.milled),
         "path": str(args.path),
+        "planing_path": None if args.planing_path is None else str(args.planing_path),
         "prior": None if prior is None else str(args.prior),
         **{f"{k}_sigma": fit.sigma[k] for k in PARAMS},
         "correlation": fit.correlation,
@@ -266,6 +290,17 @@ def add_cell_arguments(m: argparse.ArgumentParser) -> None:
     m.add_argument(
         "--planed", type=Path, help="scan of this plate's planed face (predictive; default: nominal face)"
     )
+    add_planing_argument(m)
+
+
+def add_planing_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--planing-path",
+        type=Path,
+        help="the path of the planing pass that made the planed face: depths are taken past it plus its "
+        "spring-back (measured on --planed's raw band), not past the planed scan's plane, whose "
+        "registration error would go into every plan",
+    )
 
 
 def add_calibrate_cell(psub: Any, part_options: Any, common_out: Any) -> argparse.ArgumentParser:
@@ -276,6 +311,7 @@ def add_calibrate_cell(psub: Any, part_options: Any, common_out: Any) -> argpars
         "--planed", type=Path, required=True, help="scan of the planed face (see the point-cloud options)"
     )
     c.add_argument("--milled", type=Path, required=True, help="scan of the milled face")
+    add_planing_argument(c)
     c.add_argument("--thickness-mm", type=float, required=True, help="the wall's thickness before that cut")
     c.add_argument("--out", type=Path, help="write the cell file here (rtctl-cell/2, TOML)")
     c.add_argument(

@@ -98,23 +98,32 @@ def cut_geometry(
     return CutGeometry(float(x0), tip_z - plate.cut_bottom_mm, tool_radius_mm)
 
 
-def programmed_depth_mm(
-    path: ToolPath, geo: CutGeometry, face: PlanedFace, x_part_mm: FloatArray, z_part_mm: FloatArray
-) -> FloatArray:
-    """(nx, nz) programmed radial depth at part-frame positions x and heights z: the commanded
-    cutter edge (tool axis + radius, leaning as the commanded pose leans) past the planed face."""
+def edge_y_mm(path: ToolPath, geo: CutGeometry, x_part_mm: FloatArray, z_part_mm: FloatArray) -> FloatArray:
+    """(nx, nz) base-frame Y of the commanded cutter edge (tool axis + radius, leaning as the
+    commanded pose leans) at part-frame positions x and heights z."""
     cmd = path.commanded_mm_deg
     order = np.argsort(cmd[:, 0])
     xs = geo.plate_start_x_mm + np.asarray(x_part_mm, float)
     tip = np.stack([np.interp(xs, cmd[order, 0], cmd[order, k]) for k in range(6)], axis=1)
-    out = np.empty((xs.size, np.asarray(z_part_mm).size))
     zb = geo.vise_z_mm + np.asarray(z_part_mm, float)
+    out = np.empty((xs.size, zb.size))
     for i, pose in enumerate(tip):
         up = -pose_to_matrix(pose)[:3, 2]  # tool Z points tip-ward; "up" runs tip -> spindle
         slope_y = up[1] / up[2] if abs(up[2]) > 1e-9 else 0.0
-        edge = pose[1] + (zb - pose[2]) * slope_y + geo.tool_radius_mm
-        out[i] = edge - face.y_mm(float(xs[i]), zb)
+        out[i] = pose[1] + (zb - pose[2]) * slope_y + geo.tool_radius_mm
     return out
+
+
+def programmed_depth_mm(
+    path: ToolPath, geo: CutGeometry, face: PlanedFace, x_part_mm: FloatArray, z_part_mm: FloatArray
+) -> FloatArray:
+    """(nx, nz) programmed radial depth at part-frame positions x and heights z: the commanded
+    cutter edge past the planed face (for a face referenced to the planing pass instead:
+    :mod:`rtctl.compensation.planing`)."""
+    edge = edge_y_mm(path, geo, x_part_mm, z_part_mm)
+    xs = geo.plate_start_x_mm + np.asarray(x_part_mm, float)
+    zb = geo.vise_z_mm + np.asarray(z_part_mm, float)
+    return np.stack([edge[i] - face.y_mm(float(x), zb) for i, x in enumerate(xs)])
 
 
 def bins(

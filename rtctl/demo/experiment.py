@@ -557,7 +557,9 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                     redo()
             raise RtctlError(f"{label}: held or interrupted {tries} times (the last by an RSI restart)")
 
-        robust(thesis_cut_path(0.0, PLANING_FEED_MM_MIN), "planing", lambda: s.part("reset"))
+        # The predictive plans take their depths past this pass (rtctl/compensation/planing.py).
+        planing = thesis_cut_path(0.0, PLANING_FEED_MM_MIN)
+        robust(planing, "planing", lambda: s.part("reset"))
         robust(retract_path(y0 - cfg.desired_doc_mm, k, cfg.step_mm), "retract", lambda: None)
         s.part("snapshot", "planed")
         planed = s.scan(f"planed-{t:g}mm")
@@ -642,6 +644,7 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                 nominal,
                 cal_file,
                 (planed, none.scan_file),
+                planing_path=planing,
             )
             cell_info = {"fitted_here": True, "file": str(cal_file), **fit.as_dict()}
             if cfg.robot_kit is not None:
@@ -692,7 +695,7 @@ def run_thickness(t: float, cfg: ExperimentConfig, calibration_only: bool = Fals
                 plan.angle_comp_deg if plan.doc_compliant_mm else 0.0,
                 note=f"tilt {plan.angle_comp_deg:.3f} deg" if plan.doc_compliant_mm else notes,
             )
-        predictor = PlatePredictor(inputs, grid, compliance, planed_pts, nominal)
+        predictor = PlatePredictor(inputs, grid, compliance, planed_pts, nominal, planing)
         for strategy in (s for s in PREDICTIVE if s in want):
             try:
                 pp, ppath = predictor.plan(strategy)

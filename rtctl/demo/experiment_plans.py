@@ -9,9 +9,9 @@ model on its own (sim/), and nothing here reads it.
 For the demo and the bench::
 
     inputs = inputs_with_coefficients(inputs, "coeffs.toml")     # rtctl plan calibrate --out
-    cell, fit = calibrate(inputs, grid, planed, milled, path, out_file, sources)           # first cut
-    cell2, fit2 = calibrate(inputs, grid, planed, milled, path2, out2, sources, prior=cell)  # update
-    pred = PlatePredictor(inputs, grid, cell, planed, nominal).predict(path)
+    cell, fit = calibrate(inputs, grid, planed, milled, path, out_file, sources, planing_path=pp)
+    cell2, fit2 = calibrate(inputs, grid, planed, milled, path2, out2, sources, prior=cell, planing_path=pp)
+    pred = PlatePredictor(inputs, grid, cell, planed, nominal, pp).predict(path)  # pp: the planing pass
     pred.error_mm, pred.tilt_deg, pred.interval_mm, pred.inside(measured_mm)
 """
 
@@ -34,6 +34,7 @@ from rtctl.compensation.cutscan import cut_band_face, cut_geometry, programmed_d
 from rtctl.compensation.fem import MeshSpec, PlateGeometry, SolveTimes
 from rtctl.compensation.intervals import Interval, error_interval
 from rtctl.compensation.pathout import compensated_path
+from rtctl.compensation.planing import planing_pass
 from rtctl.compensation.planner import PlanInputs, PlanResult, plan_model
 from rtctl.compensation.predict import FaceStats, SurfaceModel
 from rtctl.compensation.predictive import Kind, PredictivePlan, build_plate, plan, plate_keys
@@ -131,12 +132,19 @@ def calibrate(
     out_file: Path,
     sources: tuple[str, str],
     prior: CellCompliance | None = None,
+    planing_path: ToolPath | None = None,
 ) -> tuple[CellCompliance, CellFit]:
     """``rtctl plan calibrate-cell`` on one cut of this run (with ``prior``: ``--prior``, the cut
-    updates that cell); the cell file is written to ``out_file``."""
+    updates that cell; with ``planing_path``: ``--planing-path``, depths past the planing pass);
+    the cell file is written to ``out_file``."""
     plate = build_plate(inputs, grid)
     where = cut_geometry(path, grid.geometry, inputs.tool.radius_mm)
     keys = plate_keys(inputs)
+    planing = (
+        None
+        if planing_path is None
+        else planing_pass(planed_pts, planing_path, where, grid.geometry, sources[0])
+    )
     fit = fit_cell(
         plate.model,
         planed_pts,
@@ -147,6 +155,7 @@ def calibrate(
         plate=keys,
         prior=prior,
         thickness_mm=inputs.thickness_mm,
+        planing=planing,
     )
     details = {
         "thickness_mm": inputs.thickness_mm,
@@ -158,6 +167,7 @@ def calibrate(
         "rms_residual_mm": fit.rms_residual_mm,
         "outliers_rejected": fit.n_rejected,
         "registration": fit.registration.method,
+        "face": "planing pass" if planing is not None else "planed scan",
     }
     cell = replace(fit.cell, fit=details, source=str(out_file))
     out_file.parent.mkdir(parents=True, exist_ok=True)
@@ -193,8 +203,9 @@ class PredictedFace:
 
 
 class PlatePredictor:
-    """The planner's view of one planed plate: its FE grid, the calibrated cell and the planed face
-    as scanned; it plans the predictive cuts and predicts any path's face."""
+    """The planner's view of one planed plate: its FE grid, the calibrated cell and the planed face,
+    as scanned or (``planing_path``) as the planing pass made it; it plans the predictive cuts and
+    predicts any path's face."""
 
     def __init__(
         self,
@@ -203,10 +214,19 @@ class PlatePredictor:
         cell: CellCompliance,
         planed_pts: FloatArray,
         nominal: ToolPath,
+        planing_path: ToolPath | None = None,
     ) -> None:
         self.plate = build_plate(inputs, grid)
         self.where = cut_geometry(nominal, grid.geometry, inputs.tool.radius_mm)
         self.face = cut_band_face(planed_pts, self.where, grid.geometry, "planed scan")
+        self.planing = (
+            None
+            if planing_path is None
+            else planing_pass(planed_pts, planing_path, self.where, grid.geometry, "planed scan")
+        )
+        self.springback_mm = (
+            None if self.planing is None else self.planing.springback_mm(self.plate.model(cell))
+        )
         self.nominal = nominal
         self.cell = cell
         self.base = self.programmed(nominal)
@@ -214,6 +234,8 @@ class PlatePredictor:
 
     def programmed(self, path: ToolPath) -> FloatArray:
         g = self.plate.grid
+        if self.planing is not None and self.springback_mm is not None:
+            return self.planing.relative_mm(path, self.where, g.x_mm, g.z_mm) + self.springback_mm
         return programmed_depth_mm(path, self.where, self.face, g.x_mm, g.z_mm)
 
     def predict(self, path: ToolPath) -> PredictedFace:

@@ -160,6 +160,11 @@ def test_sweep_writes_the_depth_per_thickness_plot(tmp_path: Path) -> None:
             "not both",
         ),
         (["plan", "model", "--thickness-mm", "4", "--dial-mm", "2", "0", "0", "0", *FAST], "dial_mm[0]"),
+        (["plan", "model", "--thickness-mm", "4", "--planing-path", "p.path", *FAST], "--planing-path needs"),
+        (
+            ["plan", "model", "--thickness-mm", "4", "--recipe", "thesis", "--planing-path", "p.path", *FAST],
+            "--planing-path belongs to the predictive recipe",
+        ),
     ],
 )
 def test_bad_input_exits_2_with_one_line(
