@@ -6,7 +6,7 @@ error (its offset along the normal, 1σ 0.01-0.03 mm), one for one, into every p
 and into the cell's fit.  The thesis programmed its depths past the planing pass instead: both
 passes run under the same tracker loop, so their relative place is what the robot repeats.  The
 face then lies where the planing pass's cutter edge ran, less what the planing pass itself sprang
-back (``δ_p``: the raw stock it took pushes the wall and the tool away, some 0.04-0.08 mm on these
+back (``δ_p``: the raw stock it took pushes the wall and the tool away, some 0.02-0.07 mm on these
 plates)::
 
     programmed depth = (cut's edge - planing pass's edge) + δ_p
