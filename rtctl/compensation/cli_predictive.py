@@ -73,7 +73,8 @@ def base_programmed(args: argparse.Namespace, plate: Plate, cell: CellCompliance
     planing = _planing(args, planed, where, plate)
     g = plate.grid
     if planing is not None:
-        return planing.relative_mm(path, where, g.x_mm, g.z_mm) + planing.springback_mm(plate.model(cell))
+        rel = planing.nominal_mm(path, where, g.x_mm, g.z_mm, plate.inputs.cut.radial_depth_mm)
+        return rel + planing.springback_mm(plate.model(cell))
     face = cut_band_face(planed, where, geo, str(args.planed))
     return programmed_depth_mm(path, where, face, g.x_mm, g.z_mm)
 

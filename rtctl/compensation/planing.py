@@ -33,6 +33,9 @@ from rtctl.path import ToolPath
 
 FloatArray = NDArray[np.float64]
 MAX_STOCK_MM = 1.0  # a planing pass takes a skim; more than this is not a planing pass
+# The nominal path runs its desired depth past the planing pass; this far off, the planing path is
+# another plate's or another pass (the plans' own offsets stay under 3 mm: predictive.MAX_OFFSET_MM).
+MAX_NOMINAL_MISMATCH_MM = 0.5
 
 
 @dataclass(frozen=True)
@@ -49,6 +52,27 @@ class PlaningPass:
     ) -> FloatArray:
         """(nx, nz) ``path``'s cutter edge past this pass's."""
         return edge_y_mm(path, geo, x_part_mm, z_part_mm) - edge_y_mm(self.path, geo, x_part_mm, z_part_mm)
+
+    def nominal_mm(
+        self,
+        nominal: ToolPath,
+        geo: CutGeometry,
+        x_part_mm: FloatArray,
+        z_part_mm: FloatArray,
+        desired_mm: float,
+    ) -> FloatArray:
+        """:meth:`relative_mm` of the nominal path, refused unless it runs about ``desired_mm`` past
+        this pass (a planing path of another plate, or the cut's own path given as the planing one)."""
+        rel = self.relative_mm(nominal, geo, x_part_mm, z_part_mm)
+        mean = float(rel.mean())
+        if not abs(mean - desired_mm) <= MAX_NOMINAL_MISMATCH_MM:
+            raise InputError(
+                f"the nominal path runs {mean:+.3f} mm past the planing path, where the desired depth is "
+                f"{desired_mm:g} mm: the planing path is not the pass that made this plate's planed face",
+                source=self.path.source,
+                field="--planing-path",
+            )
+        return rel
 
     def springback_mm(self, model: SurfaceModel, tol_mm: float = 1e-5) -> FloatArray:
         """(nx, nz) ``δ_p``: what this pass sprang back on ``model``'s plate and cell, for the even

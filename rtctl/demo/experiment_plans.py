@@ -224,9 +224,11 @@ class PlatePredictor:
             if planing_path is None
             else planing_pass(planed_pts, planing_path, self.where, grid.geometry, "planed scan")
         )
-        self.springback_mm = (
-            None if self.planing is None else self.planing.springback_mm(self.plate.model(cell))
-        )
+        self.springback_mm: FloatArray | None = None
+        if self.planing is not None:  # another plate's planing path is refused before any solve
+            g = self.plate.grid
+            self.planing.nominal_mm(nominal, self.where, g.x_mm, g.z_mm, inputs.cut.radial_depth_mm)
+            self.springback_mm = self.planing.springback_mm(self.plate.model(cell))
         self.nominal = nominal
         self.cell = cell
         self.base = self.programmed(nominal)

@@ -23,7 +23,7 @@ from rtctl.compensation.cutscan import CutGeometry
 from rtctl.compensation.planing import PlaningPass, measured_planing_depth_mm, planing_pass
 from rtctl.compensation.planner import PlanInputs
 from rtctl.compensation.predictive import Plate, build_plate
-from rtctl.errors import PointCloudError
+from rtctl.errors import InputError, PointCloudError
 from rtctl.examples import TIP_Z_MM, thesis_cut_path
 
 from .conftest import FAST
@@ -188,3 +188,14 @@ def test_cli_calibrate_cell_and_plan_model_take_the_planing_path(tmp_path: Path)
     none = json.loads(rep.read_text())["predicted_none"]
     assert none["predicted_mm"] == pytest.approx(measured, abs=0.005)
     assert measured < want - 0.03  # the planing pass's spring-back is in it
+
+
+def test_a_planing_path_that_did_not_make_this_face_is_refused(plate: Plate) -> None:
+    g = plate.grid
+    for wrong in (CUT, thesis_cut_path(-1.0)):  # the cut's own path; a pass a millimetre off
+        p = PlaningPass(wrong, 0.1, "planed.csv")
+        with pytest.raises(InputError, match="not the pass that made") as e:
+            p.nominal_mm(CUT, WHERE, g.x_mm, g.z_mm, 1.0)
+        assert e.value.field == "--planing-path"
+    ok = PlaningPass(PLANING, 0.1, "planed.csv").nominal_mm(CUT, WHERE, g.x_mm, g.z_mm, 1.0)
+    assert float(ok.mean()) == pytest.approx(1.0)
