@@ -148,7 +148,7 @@ def test_predictive_plan_calibrated_on_one_cut_removes_most_of_the_error_within_
     imp = improvement(twin[t], plan)
     assert c.error_mm is not None and c.predicted_is_target, c.note
     # One drawn cell: most of the error removed.  The goal (P10 >= 80 % over drawn cells)
-    # is measured by `rtctl bench robustness` and is not met yet (BENCHMARKS.md says by how much).
+    # is measured by `rtctl bench robustness`: met at 4 and 3 mm, not at 5 (BENCHMARKS.md: by how much).
     assert imp is not None and imp >= 50.0, table([twin[t]])
     if t in INTERVALS_HOLD_MM:
         assert c.in_interval, (c.predicted_error_mm, c.predicted_interval_mm, c.error_mm)  # about its target
@@ -227,8 +227,8 @@ def test_without_the_tracker_the_cut_follows_the_path_and_leaves_the_tracker_gui
         assert free.tracking_rms_mm is not None and free.tracking_rms_mm <= 0.05  # guided: ~0.03, none: ~0.94
         assert free.error_mm is not None and guided.error_mm is not None
         # The goal (0.02 mm) is over drawn cells (`rtctl bench robustness`, BENCHMARKS.md: the median
-        # met, the P90 0.022-0.027 mm); one cell is held to 0.03 mm.  This one, at 3 mm with the
-        # dial's runout in the plan, measured 0.019 mm in `rtctl demo --all` and 0.022 mm in this
-        # test, twice the same side, where the fast mode gives 0.002 mm: a gap between the fast
-        # mode's open-loop robot and the real-time cell's on this path, not yet explained.
+        # met, the P90 0.016-0.027 mm); one cell is held to 0.03 mm.  This one, at 3 mm, measured
+        # 0.019-0.022 mm in real time with depths past the planed scan's plane, where the fast mode
+        # gave 0.002 mm (a gap between the fast mode's open-loop robot and the real-time cell's on
+        # this path, not explained), and 0.009 mm in `rtctl demo --all` past the planing pass.
         assert abs(free.error_mm - guided.error_mm) <= 0.03, table([r])
