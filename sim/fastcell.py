@@ -222,11 +222,14 @@ class FastCell:
         self.part.restore(self._snapshots[name])
 
     # ----- cutting -----
-    def planing_pass(self, feed_mm_min: float = PLANING_FEED_MM_MIN) -> None:
-        """The demo's planing pass: the thesis cut at 0 mm radial depth (the datum)."""
+    def planing_pass(self, feed_mm_min: float = PLANING_FEED_MM_MIN) -> ToolPath:
+        """The demo's planing pass: the thesis cut at 0 mm radial depth (the datum); returns the
+        path it ran, as the user has it (``--planing-path``)."""
         from rtctl.examples import thesis_cut_path
 
-        self.run(thesis_cut_path(0.0, feed_mm_min))
+        path = thesis_cut_path(0.0, feed_mm_min)
+        self.run(path)
+        return path
 
     def run(self, path: ToolPath, tracker: bool = True) -> None:
         """Cut along the path's commanded poses at its feed (x ``feed_scale``), from rest; with the

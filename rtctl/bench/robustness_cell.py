@@ -41,7 +41,7 @@ from rtctl.errors import RtctlError
 from rtctl.examples import thesis_cut_path
 from rtctl.path import ToolPath
 from rtctl.sim.cells import draw_cell
-from rtctl.sim.fastcell import PLANING_FEED_MM_MIN, FastCell
+from rtctl.sim.fastcell import FastCell
 
 FloatArray = np.ndarray
 DESIRED_DOC_MM = 1.0
@@ -115,7 +115,7 @@ class Plate:
     def __post_init__(self) -> None:
         self.recipe, self.grid = thesis_plan(self.inputs, self.cache)  # on the thesis's tool
         self.cell.reset()
-        self.cell.planing_pass()
+        planing = self.cell.planing_pass()
         self.cell.snapshot("planed")
         t = self.inputs.thickness_mm
         self.name = f"cell{self.cell.truth.seed}-{t:g}mm"  # every scan its own scanner draw
@@ -123,8 +123,7 @@ class Plate:
         self.cuts = 0
         # The raw face below the cut, which both scans see: the milled scan is registered there.
         self.raw_band_z_mm = path_raw_band_z_mm(self.nominal, self.grid.geometry, self.inputs.tool.radius_mm)
-        # The pass FastCell.planing_pass ran, as the user has it.
-        self.planing_path = thesis_cut_path(0.0, PLANING_FEED_MM_MIN) if self.face == "planing" else None
+        self.planing_path = planing if self.face == "planing" else None  # the pass run, as the user has it
 
     def predictor(self, cell: CellCompliance) -> PlatePredictor:
         return PlatePredictor(self.inputs, self.grid, cell, self.planed_pts, self.nominal, self.planing_path)

@@ -230,15 +230,19 @@ def fit_cell(
         (max(float(z_part[idx].min()), gz[0]), min(float(z_part[idx].max()), gz[-1])),
     )
     bx, bz, bd, bn = bins(x_part[idx], z_part[idx], depth[idx], region)
-    past_planing = None if planing is None else planing.relative_mm(path, geo, gx, gz)
+    # The programmed depth on a trial cell's model: past the scan's plane it is the same on every
+    # cell; past the planing pass it carries that pass's spring-back on the trial cell.
+    if planing is None:
+        scan_prog = programmed_depth_mm(path, geo, face, gx, gz)
 
-    def programmed(m: SurfaceModel) -> FloatArray:
-        if past_planing is None:
+        def programmed(m: SurfaceModel) -> FloatArray:
             return scan_prog
-        assert planing is not None
-        return past_planing + planing.springback_mm(m)
+    else:
+        pass_, past_planing = planing, planing.relative_mm(path, geo, gx, gz)
 
-    scan_prog = programmed_depth_mm(path, geo, face, gx, gz)
+        def programmed(m: SurfaceModel) -> FloatArray:
+            return past_planing + pass_.springback_mm(m)
+
     prog = programmed(base)  # on the rigid cell: for the plausibility check only
     pts = np.stack([bx, bz], axis=1)
     prog_at = np.asarray(RegularGridInterpolator((gx, gz), prog)(pts))
