@@ -45,7 +45,11 @@ def _improvement_figure(doc: dict[str, Any], t: str, file: Path) -> Path:
         *THESIS_TABLE_4_8_DATA_DRIVEN_PCT, color="0.85", zorder=0, label="thesis data-driven (table 4.8)"
     )
     ax.axhline(90, ls="--", lw=0.8, color="k")
-    ax.set_xticks(range(1, len(plans) + 1), [p.replace("predictive ", "pred.\n") for p in plans], fontsize=7)
+    ax.set_xticks(
+        range(1, len(plans) + 1),
+        [p.replace("predictive ", "pred.\n").replace(", ", ",\n") for p in plans],
+        fontsize=7,
+    )
     ax.set_ylabel("improvement over none (%)\n(clipped to ±100)")
     ax.set_title(f"{t} mm plate: {len(doc['cells'])} drawn cells")
     ax.legend(fontsize=7, loc="lower left")
