@@ -31,6 +31,7 @@ from rtctl.sim.robot_world import DEFAULT_ERROR_SEED
 from rtctl.sim.world import DEFAULT_KINEMATIC_ERROR, DEFAULT_START_POSE, World
 
 log = logging.getLogger(__name__)
+IPO_SWITCH_S = 0.0001  # the GIL switch interval of the emulator process, as the daemon's (GIL_SWITCH_S)
 
 
 def add_arguments(p: argparse.ArgumentParser, tracker: bool = True) -> None:
@@ -348,6 +349,10 @@ def main(argv: list[str] | None = None, with_tracker: bool = True) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     np.random.seed(args.seed)
     _realtime(args.fifo)
+    # The IPO thread shares this process's GIL with the tracker stream's event loop; at Python's
+    # default switch interval (5 ms) a busy tracker side could hold the robot's send back by more
+    # than a cycle, where a real KRC4's clock waits for nothing.
+    sys.setswitchinterval(IPO_SWITCH_S)
     try:
         return asyncio.run(run_cell(args, with_tracker))
     except RtctlError as exc:  # a bad --cell-file or --rsi-config: one line naming it, no traceback
