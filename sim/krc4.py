@@ -27,6 +27,7 @@ reply (SO_TIMESTAMPNS), so this process's own scheduling does not inflate the fi
 from __future__ import annotations
 
 import logging
+import os
 import re
 import socket
 import struct
@@ -287,6 +288,7 @@ class Krc4Emulator:
 
     def _run(self) -> None:
         """The robot program: RSI_ON, cycle until stopped; optionally again after a pause."""
+        _above_the_process()
         cfg = self.cfg
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
@@ -470,6 +472,19 @@ class Krc4Emulator:
             if self.cfg.stop_element is not None:
                 self._reply_stop = _reply_stop(data, self.cfg.stop_element)
             return np.array(parsed[1])
+
+
+def _above_the_process() -> None:
+    """The IPO thread one SCHED_FIFO step above the rest of its process (the tracker stream, the
+    world), when the process runs SCHED_FIFO: threads of equal FIFO priority on one CPU wait for
+    each other to block, and a real KRC4's clock waits for nothing.  The calling thread only."""
+    try:
+        if os.sched_getscheduler(0) != os.SCHED_FIFO:
+            return
+        prio = min(os.sched_getparam(0).sched_priority + 1, os.sched_get_priority_max(os.SCHED_FIFO))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+    except OSError as exc:
+        log.warning("the IPO thread stays at its process's priority (%s)", exc)
 
 
 def schedule_after_send(t0_s: float, behind_s: float) -> float:
