@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import json
+import os
 import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -118,3 +122,36 @@ def test_a_packet_sent_late_still_gives_the_sensor_a_whole_cycle(late_ms: float)
 def test_a_packet_sent_on_its_tick_keeps_the_robots_phase() -> None:
     # Within the sleep's own tolerance a send is on time: the robot's phase does not creep.
     assert schedule_after_send(100.0, 0.5 * OWN_LATENESS_S) == 100.0
+
+
+_PRIORITY_CHILD = """
+import json, os, sys, threading
+from rtctl.sim.krc4 import _above_the_process
+if sys.argv[1] == "fifo":
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))  # the process, as _realtime does
+seen = {}
+def ipo():
+    _above_the_process()
+    seen["ipo"] = [os.sched_getscheduler(0), os.sched_getparam(0).sched_priority]
+t = threading.Thread(target=ipo)
+t.start(); t.join()
+seen["rest"] = [os.sched_getscheduler(0), os.sched_getparam(0).sched_priority]
+print(json.dumps(seen))
+"""
+
+
+@pytest.mark.parametrize("policy", ["fifo", "other"])
+def test_the_ipo_thread_runs_one_step_above_the_rest_of_a_real_time_emulator(policy: str) -> None:
+    """At equal SCHED_FIFO priority on one CPU the robot's clock would wait for the tracker
+    stream's loop to block (in a child process: a SCHED_FIFO pytest would outlive the test)."""
+    if policy == "fifo" and os.geteuid() != 0:
+        pytest.skip("needs root to run the child SCHED_FIFO")
+    p = subprocess.run(
+        [sys.executable, "-c", _PRIORITY_CHILD, policy], capture_output=True, text=True, timeout=30
+    )
+    assert p.returncode == 0, p.stderr
+    seen = json.loads(p.stdout)
+    if policy == "fifo":
+        assert seen == {"ipo": [os.SCHED_FIFO, 11], "rest": [os.SCHED_FIFO, 10]}
+    else:  # not real time: nothing to be above, and nothing is changed
+        assert seen == {"ipo": [os.SCHED_OTHER, 0], "rest": [os.SCHED_OTHER, 0]}
