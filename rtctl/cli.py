@@ -125,7 +125,7 @@ ELSEWHERE: dict[str, tuple[str, str | None, str]] = {
     "path": ("rtctl.pathio.cli", None, "import CSV / KRL / G-code paths, export KRL or CSV"),
     "doctor": ("rtctl.doctor", "run", "check this host for the 4 ms RSI cycle (docs/host.md)"),
 }
-BENCHES = ("cycle", "plan", "estimator", "telemetry", "soak", "fastmode", "robustness")
+BENCHES = ("cycle", "background", "plan", "estimator", "telemetry", "soak", "fastmode", "robustness")
 
 
 def _module(name: str, command: str) -> Any:

@@ -114,7 +114,7 @@ class Daemon:
         self.tracker_unused: str | None = None  # why the loop does not use the tracker, if it does not
         self._stop = asyncio.Event()
         self.gap = ReplyGap(self.cfg.rsi.cycle_ms)  # requests and the supervisor run just after a reply
-        # Path reads and checks: not real time (rtctl/runtime/rt.py, background_thread).
+        # Path reads and checks: below the cycle, above ordinary processes (rt.background_thread).
         self._background = ThreadPoolExecutor(1, "rtctl-background", initializer=background_thread)
         # Recordings and load's directories: config key > --data-dir > $STATE_DIRECTORY > cwd
         self.dirs = resolve_dirs(self.cfg, data_dir, os.environ, Path.cwd(), path_file)
@@ -186,7 +186,7 @@ class Daemon:
         return await self._in_background(in_base, path, self.cfg.frames.part)  # once, off the loop
 
     async def _in_background(self, fn: Callable[..., T], *args: Any) -> T:
-        """``fn(*args)`` in the daemon's one worker thread, which runs at ordinary priority."""
+        """``fn(*args)`` in the daemon's one worker thread, below the cycle (rt.background_thread)."""
         return await asyncio.get_running_loop().run_in_executor(
             self._background, functools.partial(fn, *args)
         )

@@ -82,17 +82,33 @@ def set_fifo(priority: int) -> RtResult:
     return RtResult("sched_fifo", True, f"SCHED_FIFO priority {priority}")
 
 
-def background_thread() -> None:
-    """Run the calling thread as an ordinary one (SCHED_OTHER): a thread pool's initializer.
+BACKGROUND_PRIORITY = 1  # SCHED_FIFO's lowest: below the cycle and the watch, above ordinary processes
 
-    Threads inherit SCHED_FIFO from the daemon.  A worker that parses a path file or checks its
-    joints for a second at FIFO priority would take a whole CPU from everything below it (on a
-    shared machine, the robot emulator); that work is not real time, and lowering needs no
-    privilege.
+
+def background_thread() -> None:
+    """The daemon's worker thread (path reads and checks; a thread pool's initializer): the
+    lowest real-time priority when the daemon is real time, else left as it is.
+
+    It shares the GIL with the cycle.  When a robot packet wakes the cycle's thread while the
+    worker holds the GIL, the cycle preempts it and then waits for the worker to run again and let
+    go.  As an ordinary thread the worker has to win its CPU back from every ordinary process
+    first: with a CPU hog beside it, one wake-up in five waited over 2 ms, up to 8 ms, and a
+    ``load`` or ``start`` under load cost the robot late replies (``rtctl bench background``).
+    At SCHED_FIFO 1 it runs again at once, so the cycle waits no longer than the GIL's switch
+    interval.  Inherited, the daemon's own priority would be worse: at equal priority a packet
+    does not preempt the worker at all, which keeps the CPU until it blocks.  Its work is bounded
+    (api.max_path_bytes, one path's check) and comes only with an operator's request.  With the
+    daemon at priority 1 there is nothing lower in SCHED_FIFO, and the worker runs as an ordinary
+    thread, as before.
     """
     try:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except OSError as exc:  # not expected: lowering one's own policy is always allowed
+        if os.sched_getscheduler(0) != os.SCHED_FIFO:
+            return  # not real time: nothing the worker could wait behind that the cycle does not
+        if os.sched_getparam(0).sched_priority > BACKGROUND_PRIORITY:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(BACKGROUND_PRIORITY))
+        else:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except OSError as exc:  # not expected: lowering one's own priority is always allowed
         log.warning("background thread stays at the daemon's policy: %s", exc)
 
 

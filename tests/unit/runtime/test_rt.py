@@ -146,3 +146,40 @@ def test_the_cpu_wakeup_limit_can_be_switched_off(tmp_path: Path) -> None:
 def test_the_cpu_wakeup_limit_is_validated() -> None:
     with pytest.raises(ConfigError, match=r"rt\.cpu_wakeup_latency_us: must be in \[0, 1000000\] \(got -1\)"):
         apply(RtConfig(cpu_wakeup_latency_us=-1))
+
+
+_WORKER_CHILD = """
+import json, os, sys
+from concurrent.futures import ThreadPoolExecutor
+from rtctl.runtime.rt import background_thread
+if sys.argv[1] != "other":
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(sys.argv[1])))  # the daemon, as set_fifo does
+def policy():
+    return [os.sched_getscheduler(0), os.sched_getparam(0).sched_priority]
+with ThreadPoolExecutor(1, initializer=background_thread) as pool:  # as the daemon builds its own
+    worker = pool.submit(policy).result()
+print(json.dumps({"worker": worker, "daemon": policy()}))
+"""
+
+
+@pytest.mark.parametrize(
+    ("daemon", "worker"),
+    [
+        ("10", [os.SCHED_FIFO, 1]),  # below the cycle, above every ordinary process
+        ("1", [os.SCHED_OTHER, 0]),  # nothing lower in SCHED_FIFO: equal would be worse
+        ("other", [os.SCHED_OTHER, 0]),  # not real time: left as it is
+    ],
+)
+def test_the_worker_thread_runs_below_the_cycle_and_above_ordinary_processes(
+    daemon: str, worker: list[int]
+) -> None:
+    """The worker shares the GIL with the cycle: preempted while it holds it, it must run again at
+    once to hand it over, not wait for a CPU hog's time slice (rtctl bench background)."""
+    if daemon != "other" and not privileged():
+        pytest.skip("needs root or RLIMIT_RTPRIO >= 10 to run the child SCHED_FIFO")
+    argv = [sys.executable, "-c", _WORKER_CHILD, daemon]
+    p = subprocess.run(argv, capture_output=True, text=True, timeout=30)
+    assert p.returncode == 0, p.stderr
+    seen = json.loads(p.stdout)
+    assert seen["worker"] == worker
+    assert seen["daemon"] == ([os.SCHED_OTHER, 0] if daemon == "other" else [os.SCHED_FIFO, int(daemon)])
