@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import socket
 import socketserver
 import threading
@@ -19,6 +20,27 @@ from typing import Any
 log = logging.getLogger(__name__)
 
 Handler = Callable[[dict[str, Any]], dict[str, Any]]
+CONTROL_PRIORITY = 1  # SCHED_FIFO's lowest: below the robot's clock and the tracker stream
+
+
+def _below_the_devices() -> None:
+    """The calling thread (the port's, or one request's) at SCHED_FIFO 1 when the emulator runs
+    real time, else left as it is.
+
+    Threads inherit the emulator's priority.  A request that computes for tens of milliseconds
+    (``stats`` over a 10-minute run's latencies: 40 ms; ``latencies``: 200 ms) at the tracker
+    stream's priority kept its loop off the CPU for as long, since at equal SCHED_FIFO priority
+    a woken thread does not preempt the running one: the daemon saw tracker samples 20-35 ms old
+    and held the robot.  The control port is the bench's, not a device's: it must never delay
+    one.  Below them, it is still above every ordinary process, so a request that holds the GIL
+    when a device's thread wakes gets its CPU back at once to hand the GIL over.
+    """
+    try:
+        real_time = os.sched_getscheduler(0) == os.SCHED_FIFO
+        if real_time and os.sched_getparam(0).sched_priority > CONTROL_PRIORITY:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(CONTROL_PRIORITY))
+    except OSError as exc:  # not expected: lowering one's own priority is always allowed
+        log.warning("the control port stays at the emulator's priority (%s)", exc)
 
 
 class ControlServer:
@@ -28,6 +50,7 @@ class ControlServer:
 
         class _H(socketserver.StreamRequestHandler):
             def handle(self) -> None:
+                _below_the_devices()  # each request's own thread (ThreadingTCPServer)
                 for raw in self.rfile:
                     reply = outer._dispatch(raw)
                     self.wfile.write((json.dumps(reply) + "\n").encode())
@@ -38,7 +61,11 @@ class ControlServer:
 
         self._server = _S(("127.0.0.1", port), _H)
         self.port = int(self._server.server_address[1])
-        self._thread = threading.Thread(target=self._server.serve_forever, name="sim-control", daemon=True)
+        self._thread = threading.Thread(target=self._serve, name="sim-control", daemon=True)
+
+    def _serve(self) -> None:
+        _below_the_devices()  # and the threads it starts for requests inherit it
+        self._server.serve_forever()
 
     def _dispatch(self, raw: bytes) -> dict[str, Any]:
         try:

@@ -22,6 +22,7 @@ import pytest
 
 from rtctl.errors import ConfigError
 from rtctl.runtime.rt import RtConfig, apply
+from rtctl.testing.sched import fifo, in_child
 
 CHILD = """
 import json, logging, os, sys
@@ -149,16 +150,14 @@ def test_the_cpu_wakeup_limit_is_validated() -> None:
 
 
 _WORKER_CHILD = """
-import json, os, sys
+import json, sys
 from concurrent.futures import ThreadPoolExecutor
 from rtctl.runtime.rt import background_thread
 if sys.argv[1] != "other":
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(sys.argv[1])))  # the daemon, as set_fifo does
-def policy():
-    return [os.sched_getscheduler(0), os.sched_getparam(0).sched_priority]
 with ThreadPoolExecutor(1, initializer=background_thread) as pool:  # as the daemon builds its own
-    worker = pool.submit(policy).result()
-print(json.dumps({"worker": worker, "daemon": policy()}))
+    worker = pool.submit(now).result()
+print(json.dumps({"worker": worker, "daemon": now()}))
 """
 
 
@@ -177,9 +176,4 @@ def test_the_worker_thread_runs_below_the_cycle_and_above_ordinary_processes(
     once to hand it over, not wait for a CPU hog's time slice (rtctl bench background)."""
     if daemon != "other" and not privileged():
         pytest.skip("needs root or RLIMIT_RTPRIO >= 10 to run the child SCHED_FIFO")
-    argv = [sys.executable, "-c", _WORKER_CHILD, daemon]
-    p = subprocess.run(argv, capture_output=True, text=True, timeout=30)
-    assert p.returncode == 0, p.stderr
-    seen = json.loads(p.stdout)
-    assert seen["worker"] == worker
-    assert seen["daemon"] == ([os.SCHED_OTHER, 0] if daemon == "other" else [os.SCHED_FIFO, int(daemon)])
+    assert in_child(_WORKER_CHILD, daemon) == {"worker": worker, "daemon": fifo(daemon)}

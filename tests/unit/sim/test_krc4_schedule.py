@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import json
 import os
 import socket
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -16,6 +13,7 @@ import pytest
 from rtctl.bench.echo import reply_for
 from rtctl.sim.krc4 import OWN_LATENESS_S, Krc4Config, Krc4Emulator, Krc4Stats, schedule_after_send
 from rtctl.sim.world import World
+from rtctl.testing.sched import fifo, in_child
 
 
 def run_against_sensor(
@@ -125,17 +123,17 @@ def test_a_packet_sent_on_its_tick_keeps_the_robots_phase() -> None:
 
 
 _PRIORITY_CHILD = """
-import json, os, sys, threading
+import json, sys, threading
 from rtctl.sim.krc4 import _above_the_process
 if sys.argv[1] == "fifo":
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))  # the process, as _realtime does
 seen = {}
 def ipo():
     _above_the_process()
-    seen["ipo"] = [os.sched_getscheduler(0), os.sched_getparam(0).sched_priority]
+    seen["ipo"] = now()
 t = threading.Thread(target=ipo)
 t.start(); t.join()
-seen["rest"] = [os.sched_getscheduler(0), os.sched_getparam(0).sched_priority]
+seen["rest"] = now()
 print(json.dumps(seen))
 """
 
@@ -143,15 +141,11 @@ print(json.dumps(seen))
 @pytest.mark.parametrize("policy", ["fifo", "other"])
 def test_the_ipo_thread_runs_one_step_above_the_rest_of_a_real_time_emulator(policy: str) -> None:
     """At equal SCHED_FIFO priority on one CPU the robot's clock would wait for the tracker
-    stream's loop to block (in a child process: a SCHED_FIFO pytest would outlive the test)."""
+    stream's loop to block."""
     if policy == "fifo" and os.geteuid() != 0:
         pytest.skip("needs root to run the child SCHED_FIFO")
-    p = subprocess.run(
-        [sys.executable, "-c", _PRIORITY_CHILD, policy], capture_output=True, text=True, timeout=30
-    )
-    assert p.returncode == 0, p.stderr
-    seen = json.loads(p.stdout)
+    seen = in_child(_PRIORITY_CHILD, policy)
     if policy == "fifo":
-        assert seen == {"ipo": [os.SCHED_FIFO, 11], "rest": [os.SCHED_FIFO, 10]}
+        assert seen == {"ipo": fifo("11"), "rest": fifo("10")}
     else:  # not real time: nothing to be above, and nothing is changed
-        assert seen == {"ipo": [os.SCHED_OTHER, 0], "rest": [os.SCHED_OTHER, 0]}
+        assert seen == {"ipo": fifo("other"), "rest": fifo("other")}
