@@ -50,7 +50,6 @@ class ControlServer:
 
         class _H(socketserver.StreamRequestHandler):
             def handle(self) -> None:
-                _below_the_devices()  # each request's own thread (ThreadingTCPServer)
                 for raw in self.rfile:
                     reply = outer._dispatch(raw)
                     self.wfile.write((json.dumps(reply) + "\n").encode())
@@ -64,7 +63,7 @@ class ControlServer:
         self._thread = threading.Thread(target=self._serve, name="sim-control", daemon=True)
 
     def _serve(self) -> None:
-        _below_the_devices()  # and the threads it starts for requests inherit it
+        _below_the_devices()  # each request's thread (ThreadingTCPServer) starts here and inherits it
         self._server.serve_forever()
 
     def _dispatch(self, raw: bytes) -> dict[str, Any]:

@@ -92,8 +92,8 @@ def background_thread() -> None:
     It shares the GIL with the cycle.  When a robot packet wakes the cycle's thread while the
     worker holds the GIL, the cycle preempts it and then waits for the worker to run again and let
     go.  As an ordinary thread the worker has to win its CPU back from every ordinary process
-    first: with a CPU hog beside it, one wake-up in five waited over 2 ms, up to 8 ms, and a
-    ``load`` or ``start`` under load cost the robot late replies (``rtctl bench background``).
+    first: with a CPU hog beside it the cycle waited a whole cycle and more, and a ``load`` or
+    ``start`` under load cost the robot late replies (``rtctl bench background``, BENCHMARKS.md).
     At SCHED_FIFO 1 it runs again at once, so the cycle waits no longer than the GIL's switch
     interval.  Inherited, the daemon's own priority would be worse: at equal priority a packet
     does not preempt the worker at all, which keeps the CPU until it blocks.  Its work is bounded
